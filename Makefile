@@ -1,0 +1,21 @@
+# The two commands of the README: `make run` and `make test`. Each sets up .venv/ first
+# (tools/setup_venv.sh: idempotent, returns at once when nothing changed).
+VENV := .venv
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: run test setup bench clean
+
+setup:
+	@bash tools/setup_venv.sh
+
+run: setup
+	$(VENV)/bin/xystage batch --preset reference
+
+test: setup
+	$(VENV)/bin/python -m pytest -q tests
+
+bench: setup
+	$(VENV)/bin/python bench/bench_core.py
+
+clean:
+	rm -rf $(VENV) build

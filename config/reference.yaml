@@ -1,0 +1,107 @@
+# reference: Section 4 of the paper with the minimum corrections of DESIGN §5.
+# ROS 2 parameter file: `--ros-args --params-file config/reference.yaml` loads it on the
+# nodes; `xystage batch --preset reference` runs it without ROS. SI units unless noted.
+# Every correction is a parameter; README.md ("Presets") explains each one.
+/**:
+  ros__parameters:
+    sample_time: 0.001              # 1 kHz control, zero-order hold (paper §4)
+
+/stage:
+  ros__parameters:
+    substeps: 10                    # RK4 at 10 kHz (DESIGN §5.7)
+    x:                              # §4 X-axis numbers read with length in mm (DESIGN §5.1)
+      mass: 3.0                     # M_x = 3e-3 N s^2/mm = 3 kg
+      viscous: 100.0                # B_x = 0.1 N s/mm = 100 N s/m
+      load_force: 0.1               # F_Lx, opposing +x
+      coulomb_friction: 0.15
+      static_friction: 0.24
+      stribeck_velocity: 0.010      # v_sx = 10 mm/s
+      friction_viscous: 0.0         # K_v of Eq. 2 = 0: B is the viscous term
+      force_constant: 0.96
+      current_limit: 10.0           # our choice: the paper gives none; never reached here
+      current_loop: false           # ideal current source: F_e = Kt i_q* (DESIGN §5.7)
+    y:
+      mass: 2.8
+      viscous: 120.0
+      load_force: 0.1
+      coulomb_friction: 0.15
+      static_friction: 0.20
+      stribeck_velocity: 0.005
+      friction_viscous: 0.0
+      force_constant: 0.96
+      current_limit: 10.0
+      current_loop: false
+
+/planner:
+  ros__parameters:
+    contour: star
+    duration: 10.0                  # each contour lasts T = 10 s, then holds its end point
+    ramp_time: 0.5                  # T_r = min(0.5 s, T_g / 3)
+    star_side: 0.025
+    circle_radius: 0.025
+    four_leaf_radius: 0.0075
+    window_side: 0.05
+    window_corner_radius: 0.01
+
+# Controller constants in mm-based units (length_unit = 1e-3 m), DESIGN §5.1-5.6.
+/x/controller:
+  ros__parameters:
+    controller: afsmc
+    length_unit: 0.001
+    k1: 10.0
+    r1: 0.08
+    r2: 0.09
+    r3: 0.07
+    eta: 1.0                        # eta [mm/s^2]
+    disturbance_bound: 780.0        # D = (F_L + F_s + B V_design)/M, V_design = 20 mm/s [mm/s^2]
+    boundary_layer: 0.05            # Delta [mm/s]
+    bound_f: 20.0                   # M_f
+    bound_g: 20.0                   # M_g
+    bound_p: 80.0                   # M_p
+    theta_g_initial: 320.0          # Kt/M [mm/s^2/A], so g^ starts at the true g
+    theta_g_floor: 32.0             # epsilon = 0.1 Kt/M
+    theta_p_initial_scale: 1.0      # theta_p(0) = eta_Delta [-1, 0, 1]
+    ball_at_initial: true           # balls of radius M centred at theta(0)
+    position_universe: 0.5235987755982988   # pi/6 [mm]
+    position_width: 0.1308996938995747      # pi/24 [mm]
+    velocity_universe: 0.5235987755982988   # pi/6 [mm/s]
+    velocity_width: 0.1308996938995747      # pi/24 [mm/s]
+    clip_inputs: true
+    psi_slope: 5.0
+    psi_breakpoint: 3.0             # [mm/s]
+    psi_zero_width: 1.0             # [mm/s]
+    psi_pm_printed: false           # PM = [1 + e^{-5(s-3)}]^-1, the mirror of NM
+    use_error_in_equivalent: false  # k1 e' in Eq. 14/18 (as Eq. 33 has it)
+    projection_printed: false       # Euclidean projection, Eq. 25's sign corrected
+    current_limit: 10.0
+
+/y/controller:
+  ros__parameters:
+    controller: afsmc
+    length_unit: 0.001
+    k1: 10.0
+    r1: 0.08
+    r2: 0.09
+    r3: 0.07
+    eta: 1.0
+    disturbance_bound: 964.2857142857143    # (0.1 + 0.20 + 120 * 0.02) / 2.8 [mm/s^2]
+    boundary_layer: 0.05
+    bound_f: 20.0
+    bound_g: 20.0
+    bound_p: 80.0
+    theta_g_initial: 342.85714285714283     # 0.96 / 2.8 [mm/s^2/A]
+    theta_g_floor: 34.285714285714285
+    theta_p_initial_scale: 1.0
+    ball_at_initial: true
+    position_universe: 0.5235987755982988
+    position_width: 0.1308996938995747
+    velocity_universe: 0.5235987755982988
+    velocity_width: 0.1308996938995747
+    clip_inputs: true
+    psi_slope: 5.0
+    psi_breakpoint: 3.0
+    psi_zero_width: 1.0
+    psi_pm_printed: false
+    use_error_in_equivalent: false
+    projection_printed: false
+    current_limit: 10.0

@@ -1,0 +1,114 @@
+"""Batch engine: any contour x controller x preset on the core objects, without ROS.
+
+One case is the loop of DESIGN §5.7, compiled with numba: at each sample t_k the
+encoder is read, each axis controller computes u_k and adapts, then the stage holds
+u_k over one sample while RK4 integrates the plant. The same core functions run in the
+ROS nodes, so a graph run reproduces a batch run.
+
+Samples k = 0..n are recorded (n = duration / Ts); the plant is stepped n times.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from afsmc_controller.controller import CONTROLLER_NAMES, control_step, initial_adaptive_state
+from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_bringup.metrics import tracking_metrics
+from xy_stage_bringup.presets import Preset
+from xy_stage_sim.plant import I, X, V, initial_state, measure, plant_step
+
+COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
+           "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
+           "g_hat_x", "g_hat_y", "u_p_x", "u_p_y")
+COLUMN = {name: i for i, name in enumerate(COLUMNS)}
+
+
+@njit(cache=True)
+def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_y,
+             reference, sample_time, substeps, trace):
+    """Run one case in place: ``reference`` (n+1, 6) -> ``trace`` (n+1, len(COLUMNS))."""
+    samples = reference.shape[0]
+    meas_x = state_x[X]
+    meas_y = state_y[X]
+    for k in range(samples):
+        t = k * sample_time
+        meas_x, vel_x = measure(plant_x, state_x, meas_x, sample_time)
+        meas_y, vel_y = measure(plant_y, state_y, meas_y, sample_time)
+        r = reference[k]
+        ux, _, _, sx, fx, gx, px = control_step(ctrl_x, adapt_x, meas_x, vel_x, r[0], r[2], r[4])
+        uy, _, _, sy, fy, gy, py = control_step(ctrl_y, adapt_y, meas_y, vel_y, r[1], r[3], r[5])
+        row = trace[k]
+        row[0] = t
+        row[1] = r[0]
+        row[2] = r[1]
+        row[3] = state_x[X]
+        row[4] = state_y[X]
+        row[5] = state_x[V]
+        row[6] = state_y[V]
+        row[7] = meas_x
+        row[8] = meas_y
+        row[9] = ux
+        row[10] = uy
+        row[11] = state_x[I] if plant_x.current_loop else ux
+        row[12] = state_y[I] if plant_y.current_loop else uy
+        row[13] = sx
+        row[14] = sy
+        row[15] = fx
+        row[16] = fy
+        row[17] = gx
+        row[18] = gy
+        row[19] = px
+        row[20] = py
+        if k + 1 < samples:
+            force_x = plant_x.force_constant * ux
+            force_y = plant_y.force_constant * uy
+            plant_step(plant_x, state_x, ux, force_y, t, sample_time, substeps)
+            plant_step(plant_y, state_y, uy, force_x, t, sample_time, substeps)
+
+
+@dataclass
+class CaseResult:
+    """One simulated case: its trace (columns of ``COLUMNS``) and its metrics."""
+
+    preset: str
+    contour: str
+    controller: str
+    trace: np.ndarray
+    metrics: dict
+
+    def column(self, name: str) -> np.ndarray:
+        return self.trace[:, COLUMN[name]]
+
+
+def run_case(preset: Preset, contour: str, controller: str) -> CaseResult:
+    """Simulate one contour with one controller law on both axes."""
+    path = preset.contour(contour)
+    ts = preset.sample_time
+    samples = int(round(path.duration / ts)) + 1
+    reference = path.sample(np.arange(samples) * ts)
+    plant_x, plant_y = preset.plant("x"), preset.plant("y")
+    ctrl_x, ctrl_y = preset.controller("x", controller), preset.controller("y", controller)
+    state_x, state_y = initial_state(reference[0, 0]), initial_state(reference[0, 1])
+    trace = np.zeros((samples, len(COLUMNS)))
+    simulate(plant_x, plant_y, ctrl_x, ctrl_y, initial_adaptive_state(ctrl_x),
+             initial_adaptive_state(ctrl_y), state_x, state_y, reference, ts,
+             preset.substeps, trace)
+    metrics = tracking_metrics(trace[:, 1:3], trace[:, 3:5], trace[:, 9:11], ts, path)
+    return CaseResult(preset.name, contour, controller, trace, metrics)
+
+
+def run_batch(preset: Preset, contours=CONTOUR_NAMES, controllers=CONTROLLER_NAMES,
+              progress=None) -> tuple[list[CaseResult], float]:
+    """Every contour x controller; returns the results and the wall time [s]."""
+    start = time.perf_counter()
+    results = []
+    for contour in contours:
+        for controller in controllers:
+            results.append(run_case(preset, contour, controller))
+            if progress:
+                progress(len(results), len(contours) * len(controllers))
+    return results, time.perf_counter() - start

@@ -1,0 +1,114 @@
+"""``xystage``: the project's command-line tool.
+
+    xystage batch --preset reference [--contours star,circle] [--controllers afsmc,sgn] [--json FILE]
+    xystage presets
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from afsmc_controller.controller import CONTROLLER_NAMES
+from contour_planner.contours import CONTOUR_NAMES
+
+
+def _names(text: str, valid: tuple[str, ...], what: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in valid]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown {what} {', '.join(unknown) or '(none given)'}; valid: {', '.join(valid)}")
+    return names
+
+
+def format_table(preset: str, cases: list[dict], seconds: float | None = None) -> str:
+    """The paper-style table (Table 2 layout) with TV, HF and contour error added."""
+    contours = list(dict.fromkeys(c["contour"] for c in cases))
+    controllers = list(dict.fromkeys(c["controller"] for c in cases))
+    by_key = {(c["contour"], c["controller"]): c for c in cases}
+    width = 12
+    lines = [f"preset {preset}: {len(cases)} cases"
+             + (f" in {seconds:.2f} s" if seconds is not None else "")]
+    header = f"{'':<22}" + "".join(f"{name:>{width}}" for name in controllers)
+    for key, title in (("ATE_um", "ATE E_M [um]"), ("TESD_um", "TESD E_STD [um]"),
+                       ("contour_error_um", "contour error [um]"),
+                       ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* >50 Hz [mA]")):
+        lines += ["", f"{title:<22}" + header[22:]]
+        for contour in contours:
+            row = [by_key[(contour, c)][key] for c in controllers]
+            lines.append(f"  {contour:<20}" + "".join(f"{v:>{width}.3f}" for v in row))
+        if len(contours) > 1:
+            means = [sum(by_key[(k, c)][key] for k in contours) / len(contours)
+                     for c in controllers]
+            lines.append(f"  {'average':<20}" + "".join(f"{v:>{width}.3f}" for v in means))
+    return "\n".join(lines)
+
+
+def cmd_batch(args) -> int:
+    from xy_stage_bringup.batch import run_batch
+    from xy_stage_bringup.presets import load_preset
+
+    preset = load_preset(args.preset)
+
+    def progress(done, total):
+        if sys.stderr.isatty():
+            print(f"\r  case {done}/{total}", end="" if done < total else "\n", file=sys.stderr)
+
+    results, seconds = run_batch(preset, args.contours, args.controllers, progress)
+    cases = [{"contour": r.contour, "controller": r.controller, **r.metrics} for r in results]
+    print(format_table(preset.name, cases, seconds))
+    if args.json:
+        document = {"preset": preset.name, "preset_file": str(preset.path),
+                    "sample_time": preset.sample_time, "substeps": preset.substeps,
+                    "cases": cases}
+        with open(args.json, "w") as f:
+            json.dump(document, f, indent=2)
+            f.write("\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def cmd_presets(args) -> int:
+    from xy_stage_bringup.presets import available_presets, find_preset
+
+    for name in available_presets():
+        print(f"{name:<12} {find_preset(name)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="xystage", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    batch = sub.add_parser("batch", help="run contour x controller cases without ROS, print the table")
+    batch.add_argument("--preset", default="reference",
+                       help="preset name in config/ or a path to a parameter YAML (default: reference)")
+    batch.add_argument("--contours", default=CONTOUR_NAMES,
+                       type=lambda t: _names(t, CONTOUR_NAMES, "contour"),
+                       help=f"comma-separated subset of {','.join(CONTOUR_NAMES)}")
+    batch.add_argument("--controllers", default=CONTROLLER_NAMES,
+                       type=lambda t: _names(t, CONTROLLER_NAMES, "controller"),
+                       help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
+    batch.add_argument("--json", metavar="FILE", help="also write the table as JSON")
+    batch.set_defaults(func=cmd_batch)
+
+    presets = sub.add_parser("presets", help="list the presets and their files")
+    presets.set_defaults(func=cmd_presets)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from xy_stage_bringup.presets import PresetError
+    from contour_planner.contours import ContourError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (PresetError, ContourError) as exc:
+        print(f"xystage: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Parameters of the stage node (``/stage`` in ``config/*.yaml``): one source of truth.
+
+Each entry: name -> dict(default, description, and ``range`` (inclusive) or ``choices``).
+The type is the default's type, as ROS 2 infers it from the declared default. Per-axis
+entries appear once per joint, prefixed ``x.`` and ``y.``.
+"""
+from __future__ import annotations
+
+from xy_stage_sim.plant import AxisPlant
+
+AXES = ("x", "y")
+
+STAGE_PARAMETERS = {
+    "sample_time": dict(default=0.001, range=(1e-5, 0.1),
+                        description="control sample time Ts: the command is held (ZOH) for Ts [s]"),
+    "substeps": dict(default=10, range=(1, 1000),
+                     description="RK4 sub-steps per sample (10 gives 10 kHz at Ts = 1 ms)"),
+}
+
+AXIS_PARAMETERS = {
+    "mass": dict(default=3.0, range=(1e-6, 1e4), description="moving mass M [kg]"),
+    "viscous": dict(default=100.0, range=(0.0, 1e6), description="viscous coefficient B [N s/m]"),
+    "load_force": dict(default=0.1, range=(-1e4, 1e4),
+                       description="constant load F_L opposing +axis [N]"),
+    "coulomb_friction": dict(default=0.15, range=(0.0, 1e4), description="Coulomb friction F_C [N]"),
+    "static_friction": dict(default=0.24, range=(0.0, 1e4),
+                            description="static (breakaway) friction F_S [N]"),
+    "stribeck_velocity": dict(default=0.010, range=(1e-9, 1e3),
+                              description="Stribeck velocity v_S of Eq. 2 [m/s]"),
+    "friction_viscous": dict(default=0.0, range=(0.0, 1e6),
+                             description="K_v of Eq. 2 [N s/m] (0: B already is the viscous term)"),
+    "force_constant": dict(default=0.96, range=(1e-6, 1e4), description="force constant Kt [N/A]"),
+    "current_limit": dict(default=10.0, range=(1e-6, 1e4),
+                          description="drive current limit |i_q*| [A]"),
+    "mass_uncertainty": dict(default=0.0, range=(-1e4, 1e4),
+                             description="Delta M added to the mass [kg]"),
+    "viscous_uncertainty": dict(default=0.0, range=(-1e6, 1e6),
+                                description="Delta B added to B [N s/m]"),
+    "disturbance_force": dict(default=0.0, range=(-1e4, 1e4),
+                              description="extra constant load along +axis [N]"),
+    "disturbance_amplitude": dict(default=0.0, range=(0.0, 1e4),
+                                  description="amplitude of a sinusoidal extra load [N]"),
+    "disturbance_frequency": dict(default=0.0, range=(0.0, 1e4),
+                                  description="frequency of the sinusoidal load [Hz]"),
+    "cross_coupling": dict(default=0.0, range=(-10.0, 10.0),
+                           description="force from the other axis as a fraction of its Kt i_q*"),
+    "encoder_resolution": dict(default=0.0, range=(0.0, 1.0),
+                               description="encoder step [m]; 0: exact position and velocity"),
+    "current_loop": dict(default=False,
+                         description="simulate the PMSM q-axis with a PI current loop (Eq. 3-6)"),
+    "resistance": dict(default=1.2, range=(1e-6, 1e4), description="stator resistance R [Ohm]"),
+    "inductance": dict(default=0.005, range=(1e-9, 10.0), description="q-axis inductance L_q [H]"),
+    "back_emf": dict(default=0.96, range=(0.0, 1e4), description="back-emf constant [V s/m]"),
+    "current_bandwidth": dict(default=1000.0, range=(1.0, 1e6),
+                              description="bandwidth of the PI current loop [Hz]"),
+    "voltage_limit": dict(default=100.0, range=(1e-3, 1e5), description="|V_q| limit [V]"),
+}
+
+
+def stage_parameter_schema() -> dict:
+    """The flat schema of the stage node: global entries plus ``x.*`` and ``y.*``."""
+    schema = dict(STAGE_PARAMETERS)
+    for axis in AXES:
+        for name, spec in AXIS_PARAMETERS.items():
+            schema[f"{axis}.{name}"] = spec
+    return schema
+
+
+def axis_plant(values: dict, axis: str) -> AxisPlant:
+    """Build the ``AxisPlant`` of ``axis`` from validated flat stage parameters."""
+    return AxisPlant(**{name: values[f"{axis}.{name}"] for name in AxisPlant._fields})
