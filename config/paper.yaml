@@ -42,6 +42,8 @@
     four_leaf_radius: 0.0075
     window_side: 0.05
     window_corner_radius: 0.01
+    offset_x: 0.0                   # shift of the whole contour [m]
+    offset_y: 0.0
 
 /x/controller:
   ros__parameters:

@@ -42,6 +42,8 @@
     four_leaf_radius: 0.0075
     window_side: 0.05
     window_corner_radius: 0.01
+    offset_x: 0.0                   # shift of the whole contour [m]
+    offset_y: 0.0
 
 # Controller constants in mm-based units (length_unit = 1e-3 m), DESIGN §5.1-5.6.
 /x/controller:

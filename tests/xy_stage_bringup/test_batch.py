@@ -1,0 +1,103 @@
+"""Batch engine: the compiled loop equals plain Python, the presets behave as documented."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from xy_stage_bringup.batch import COLUMN, run_batch, run_case
+from xy_stage_bringup.presets import load_preset
+
+SHORT = """
+/**:
+  ros__parameters:
+    sample_time: 0.001
+/planner:
+  ros__parameters:
+    duration: 0.4
+    ramp_time: 0.1
+"""
+
+
+@pytest.fixture(scope="module")
+def short_preset(tmp_path_factory):
+    reference = load_preset("reference").path.read_text()
+    path = tmp_path_factory.mktemp("preset") / "short.yaml"
+    # the reference file with a short contour: later keys of a YAML mapping may not repeat,
+    # so rewrite the planner's duration and ramp in place
+    text = reference.replace("    duration: 10.0 ", "    duration: 0.4 ").replace(
+        "    ramp_time: 0.5 ", "    ramp_time: 0.1 ")
+    assert text != reference
+    path.write_text(text)
+    return path
+
+
+def test_compiled_engine_equals_plain_python(short_preset, tmp_path):
+    script = textwrap.dedent(f"""
+        import json, sys
+        from xy_stage_bringup.batch import run_case
+        from xy_stage_bringup.presets import load_preset
+        preset = load_preset({str(short_preset)!r})
+        out = {{c: run_case(preset, "four_leaf", c).trace.tolist() for c in ("sgn", "sat", "afsmc")}}
+        json.dump(out, open(sys.argv[1], "w"))
+    """)
+    out = tmp_path / "plain.json"
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    subprocess.run([sys.executable, "-c", script, str(out)], check=True, env=env, timeout=600)
+    plain = json.loads(out.read_text())
+    preset = load_preset(short_preset)
+    for controller, trace in plain.items():
+        compiled = run_case(preset, "four_leaf", controller).trace
+        np.testing.assert_allclose(compiled, np.array(trace), rtol=1e-12, atol=1e-15)
+
+
+def test_runs_are_deterministic(short_preset):
+    preset = load_preset(short_preset)
+    a = run_case(preset, "star", "afsmc").trace
+    b = run_case(preset, "star", "afsmc").trace
+    np.testing.assert_array_equal(a, b)
+
+
+def test_trace_starts_on_the_trajectory_at_rest(short_preset):
+    result = run_case(load_preset(short_preset), "circle", "sgn")
+    first = result.trace[0]
+    assert first[COLUMN["x"]] == first[COLUMN["ref_x"]] == pytest.approx(0.025)
+    assert first[COLUMN["vx"]] == 0.0 and first[COLUMN["vy"]] == 0.0
+    assert result.trace.shape[0] == 401 and result.metrics["samples"] == 400
+
+
+@pytest.fixture(scope="module")
+def reference_results():
+    results, _ = run_batch(load_preset("reference"))
+    return {(r.contour, r.controller): r for r in results}
+
+
+def test_reference_tracks_every_contour(reference_results):
+    assert len(reference_results) == 12
+    for result in reference_results.values():
+        m = result.metrics
+        assert all(np.isfinite(v) for v in m.values())
+        assert m["max_error_um"] < 1000.0                 # the stage follows: below 1 mm
+        assert m["contour_error_um"] <= m["ATE_um"] + 1e-9
+        assert m["peak_current_A"] < 10.0                # the current limit never binds
+
+
+def test_afsmc_chatters_less_than_sgn_and_sat(reference_results):
+    for contour in ("star", "circle", "four_leaf", "window"):
+        afsmc = reference_results[(contour, "afsmc")].metrics
+        for other in ("sgn", "sat"):
+            m = reference_results[(contour, other)].metrics
+            assert afsmc["TV_A_per_s"] < m["TV_A_per_s"]
+            assert afsmc["HF_mA"] < m["HF_mA"]
+
+
+def test_paper_preset_never_breaks_away():
+    results, _ = run_batch(load_preset("paper"), contours=("star", "window"))
+    for result in results:
+        for axis in "xy":
+            position = result.column(axis)
+            assert np.all(position == position[0]), (result.contour, result.controller)
+        assert result.metrics["ATE_um"] > 1000.0

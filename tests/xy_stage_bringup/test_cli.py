@@ -1,0 +1,39 @@
+"""The xystage command line: batch table, JSON schema, and clear errors."""
+import json
+
+import pytest
+
+from xy_stage_bringup.cli import main
+
+
+def test_batch_prints_the_table_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "table.json"
+    assert main(["batch", "--preset", "reference", "--contours", "star,circle",
+                 "--controllers", "afsmc,sgn", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "ATE E_M [um]" in text and "TESD E_STD [um]" in text and "circle" in text
+    document = json.loads(out.read_text())
+    assert document["preset"] == "reference"
+    cases = document["cases"]
+    assert [(c["contour"], c["controller"]) for c in cases] == [
+        ("star", "afsmc"), ("star", "sgn"), ("circle", "afsmc"), ("circle", "sgn")]
+    for case in cases:
+        for key in ("ATE_um", "TESD_um", "TV_A_per_s", "HF_mA", "contour_error_um"):
+            assert isinstance(case[key], float)
+
+
+def test_unknown_contour_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["batch", "--contours", "star,hexagon"])
+    assert info.value.code == 2
+    assert "unknown contour hexagon; valid: star, circle, four_leaf, window" in capsys.readouterr().err
+
+
+def test_bad_preset_is_reported_without_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/x/controller:\n  ros__parameters:\n    k1: -1.0\n")
+    assert main(["batch", "--preset", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("xystage: error:") and "'k1' must be in" in err and str(bad) in err
+    assert main(["batch", "--preset", "nonsense"]) == 2
+    assert "available presets" in capsys.readouterr().err

@@ -1,0 +1,178 @@
+"""Plant core against analytic results (Eq. 1-6 and DESIGN §5.7)."""
+import math
+
+import numpy as np
+import pytest
+
+from xy_stage_sim.plant import (I, STUCK, V, X, AxisPlant, encoder_position, initial_state,
+                                measure, plant_step, stribeck_friction)
+from xy_stage_sim.parameters import AXIS_PARAMETERS
+
+TS = 1e-3
+
+
+def make_plant(**changes) -> AxisPlant:
+    values = {name: spec["default"] for name, spec in AXIS_PARAMETERS.items()}
+    values.update(changes)
+    return AxisPlant(**values)
+
+
+def run(plant, current, seconds, state=None, substeps=10):
+    state = initial_state(0.0) if state is None else state
+    for k in range(int(round(seconds / TS))):
+        plant_step(plant, state, current, 0.0, k * TS, TS, substeps)
+    return state
+
+
+def test_stribeck_friction_matches_eq_2():
+    v = 0.004
+    expected = 0.15 + (0.24 - 0.15) * math.exp(-(v / 0.01) ** 2) + 2.0 * v
+    assert stribeck_friction(v, 0.15, 0.24, 0.01, 2.0, 1.0) == pytest.approx(expected, rel=1e-15)
+    assert stribeck_friction(0.0, 0.15, 0.24, 0.01, 0.0, -1.0) == -0.24
+
+
+def test_terminal_velocity_under_constant_force():
+    plant = make_plant()
+    current = 2.0
+    state = run(plant, current, 1.0)   # M/B = 30 ms: 1 s is ~33 time constants
+
+    def net_force(v):
+        return (plant.force_constant * current - plant.viscous * v - plant.load_force
+                - stribeck_friction(v, plant.coulomb_friction, plant.static_friction,
+                                    plant.stribeck_velocity, 0.0, 1.0))
+
+    low, high = 1e-9, 1.0
+    for _ in range(200):   # the root of the steady-state force balance
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if net_force(mid) > 0 else (low, mid)
+    assert state[V] == pytest.approx(low, rel=1e-9)
+    assert state[STUCK] == 0.0
+
+
+@pytest.mark.parametrize("applied", [0.0, 0.2, -0.2, 0.2399, -0.2399])
+def test_no_motion_while_applied_force_is_below_static_friction(applied):
+    plant = make_plant()
+    current = (applied + plant.load_force) / plant.force_constant   # Kt i - F_L = applied
+    state = run(plant, current, 1.0, initial_state(0.01))
+    assert state[X] == 0.01 and state[V] == 0.0 and state[STUCK] == 1.0
+
+
+def test_breakaway_just_above_static_friction():
+    plant = make_plant()
+    current = (0.2401 + plant.load_force) / plant.force_constant
+    state = run(plant, current, 0.05)
+    assert state[V] > 0.0 and state[X] > 0.0
+
+
+def test_stopping_distance_without_stribeck_hump():
+    # F_S = F_C: M v' = -B v - F0 with F0 = F_L + F_C, from v0 with no current.
+    plant = make_plant(static_friction=0.15, coulomb_friction=0.15)
+    v0, m, b = 0.02, plant.mass, plant.viscous
+    f0 = plant.load_force + plant.coulomb_friction
+    state = initial_state(0.0)
+    state[V], state[STUCK] = v0, 0.0
+    state = run(plant, 0.0, 0.5, state)
+    distance = (m / b) * (v0 - (f0 / b) * math.log(1.0 + b * v0 / f0))
+    assert state[V] == 0.0 and state[STUCK] == 1.0
+    assert state[X] == pytest.approx(distance, rel=1e-6)
+
+
+def test_reversal_stops_then_sticks_under_load():
+    # moving towards -x with no current: the load F_L (towards -x) is below F_S, so it stops
+    plant = make_plant()
+    state = initial_state(0.0)
+    state[V], state[STUCK] = -0.01, 0.0
+    state = run(plant, 0.0, 0.3, state)
+    assert state[V] == 0.0 and state[STUCK] == 1.0 and state[X] < 0.0
+
+
+def test_current_loop_step_response_is_first_order():
+    # PI with K_p = L w_c, K_i = R w_c cancels the R-L pole: i(t) = i* (1 - e^{-w_c t})
+    plant = make_plant(current_loop=True, static_friction=1e3, coulomb_friction=1e3)
+    state = initial_state(0.0)
+    w_c = 2 * math.pi * plant.current_bandwidth
+    h = TS / 100
+    for k in range(1, 401):
+        plant_step(plant, state, 1.0, 0.0, 0.0, h, 1)
+        assert state[I] == pytest.approx(1.0 - math.exp(-w_c * k * h), abs=2e-6)
+    assert state[X] == 0.0
+
+
+def test_current_loop_saturates_voltage():
+    plant = make_plant(current_loop=True, voltage_limit=1.0, static_friction=1e3,
+                       coulomb_friction=1e3)
+    state = run(plant, 5.0, 0.002)
+    # |di/dt| <= (V_max - R i)/L: from 0, after 2 ms at most V_max/R (1 - e^{-R t/L})
+    bound = 1.0 / plant.resistance * (1 - math.exp(-plant.resistance * 0.002 / plant.inductance))
+    assert 0.0 < state[I] <= bound + 1e-9
+
+
+def test_rk4_converges_at_fourth_order_on_smooth_motion():
+    plant = make_plant(current_loop=True)   # sliding all the way: a smooth ODE
+    start = initial_state(0.0)
+    start[V], start[STUCK] = 0.02, 0.0
+
+    def final(substeps):
+        return run(plant, 1.5, 0.05, start.copy(), substeps)[[X, V, I]]
+
+    exact = final(256)
+    errors = [np.abs(final(n) - exact).max() for n in (4, 8, 16)]
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[0] / errors[1] > 10.0 and errors[1] / errors[2] > 10.0
+
+
+def test_stick_slip_converges_when_substeps_grow():
+    plant = make_plant()
+    def final(substeps):
+        state = initial_state(0.0)
+        for k in range(300):   # a current that reverses: stops, sticks and breakaways
+            current = 0.6 * math.sin(2 * math.pi * 5 * k * TS)
+            plant_step(plant, state, current, 0.0, k * TS, TS, substeps)
+        return state[X]
+    exact = final(400)
+    errors = [abs(final(n) - exact) for n in (5, 10, 20, 40)]
+    assert all(a > b for a, b in zip(errors, errors[1:]))
+    assert errors[-1] < 1e-3 * abs(exact)
+
+
+def test_current_limit_clips_the_command():
+    limited = run(make_plant(current_limit=1.0), 5.0, 0.2)
+    reference = run(make_plant(), 1.0, 0.2)
+    assert limited[V] == reference[V] and limited[X] == reference[X]
+
+
+def test_mass_uncertainty_changes_the_dynamics():
+    nominal = run(make_plant(), 2.0, 0.01)
+    heavier = run(make_plant(mass_uncertainty=3.0), 2.0, 0.01)
+    assert 0.0 < heavier[V] < nominal[V]
+
+
+def test_cross_coupling_and_disturbance_add_force():
+    plant = make_plant(cross_coupling=0.5)
+    state = initial_state(0.0)
+    for k in range(100):   # no own current; the other axis pushes with 1 N: 0.5 N > F_L + F_S
+        plant_step(plant, state, 0.0, 1.0, k * TS, TS, 10)
+    assert state[X] > 0.0
+    pushed = run(make_plant(disturbance_force=-1.0), 0.0, 0.05)
+    assert pushed[X] < 0.0
+
+
+def test_encoder_quantises_position_and_differences_velocity():
+    plant = make_plant(encoder_resolution=1e-6)
+    assert encoder_position(plant, 1.2345678e-3) == pytest.approx(1.235e-3, abs=1e-15)
+    state = initial_state(2.0004e-3)
+    position, velocity = measure(plant, state, 1.999e-3, TS)
+    assert position == pytest.approx(2.0e-3, abs=1e-15)
+    assert velocity == pytest.approx(1e-6 / TS, rel=1e-9)
+    exact = make_plant()
+    assert measure(exact, state, 0.0, TS) == (state[X], state[V])
+
+
+def test_numba_and_plain_python_agree():
+    plant = make_plant(current_loop=True)
+    a, b = initial_state(0.0), initial_state(0.0)
+    for k in range(50):
+        current = 1.0 * math.sin(2 * math.pi * 10 * k * TS)
+        plant_step(plant, a, current, 0.0, k * TS, TS, 10)
+        plant_step.py_func(plant, b, current, 0.0, k * TS, TS, 10)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
