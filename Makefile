@@ -9,7 +9,7 @@ setup:
 	@bash tools/setup_venv.sh
 
 run: setup
-	$(VENV)/bin/xystage batch --preset reference
+	$(VENV)/bin/xystage run --preset reference --contour star --controller afsmc
 
 test: setup
 	$(VENV)/bin/python -m pytest -q tests

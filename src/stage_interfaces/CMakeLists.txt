@@ -2,6 +2,7 @@ cmake_minimum_required(VERSION 3.8)
 project(stage_interfaces)
 
 find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
@@ -13,6 +14,10 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/StartContour.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )
+
+# The drive contract in code (topic names, QoS, parameter helpers): one place that the
+# stage, the controllers, the planner, the recorder and every drive bridge use.
+ament_python_install_package(stage_contract)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -9,6 +9,15 @@ import math
 
 from afsmc_controller.controller import CONTROLLER_NAMES, ControllerParams
 
+DYNAMIC = ("k1", "r1", "r2", "r3", "eta", "disturbance_bound", "boundary_layer", "current_limit")
+
+NODE_PARAMETERS = {
+    "axis": dict(default="x", choices=("x", "y"), description="the axis this node controls"),
+    "joint_name": dict(default="", description="JointState name of the axis (empty: the axis)"),
+    "force_constant": dict(default=0.96, range=(1e-6, 1e4),
+                           description="nominal Kt [N/A], for the force field of AxisCommand"),
+}
+
 CONTROLLER_PARAMETERS = {
     "controller": dict(default="afsmc", choices=CONTROLLER_NAMES,
                        description="switching law: sgn (FSMC-sgn), sat (FSMC-sat) or afsmc"),
@@ -61,6 +70,11 @@ CONTROLLER_PARAMETERS = {
     "current_limit": dict(default=10.0, range=(1e-9, 1e6),
                           description="limit of the current command |i_q*| [A]"),
 }
+
+
+for _name in DYNAMIC:   # gains that are safe to change while running
+    CONTROLLER_PARAMETERS[_name] = dict(CONTROLLER_PARAMETERS[_name], dynamic=True)
+CONTROLLER_NODE_PARAMETERS = {**NODE_PARAMETERS, **CONTROLLER_PARAMETERS}
 
 
 def controller_params(values: dict) -> ControllerParams:

@@ -19,6 +19,11 @@ PLANNER_PARAMETERS = {
                                  description="window corner radius R3 [m]"),
     "offset_x": dict(default=0.0, range=(-1.0, 1.0), description="shift of the contour in x [m]"),
     "offset_y": dict(default=0.0, range=(-1.0, 1.0), description="shift of the contour in y [m]"),
+    "window": dict(default=200, range=(1, 100000),
+                   description="setpoints streamed ahead of the newest stage tick [ticks]"),
+    "lead_ticks": dict(default=0, range=(0, 10**9),
+                       description="the contour starts this many ticks after the first stage "
+                                   "tick the planner sees"),
 }
 
 

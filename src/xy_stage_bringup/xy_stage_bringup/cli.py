@@ -1,6 +1,8 @@
 """``xystage``: the project's command-line tool.
 
     xystage batch --preset reference [--contours star,circle] [--controllers afsmc,sgn] [--json FILE]
+    xystage run --preset reference --contour star --controller afsmc [--mode lockstep|realtime]
+                [--out DIR] [--processes] [--rerun file|none|spawn|URL] [--domain-id N]
     xystage presets
 """
 from __future__ import annotations
@@ -69,6 +71,57 @@ def cmd_batch(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    import datetime
+    from pathlib import Path
+
+    from xy_stage_bringup.presets import load_preset
+    from xy_stage_bringup.ros_env import isolate
+
+    preset = load_preset(args.preset)
+    preset.contour(args.contour)
+    preset.controller("x", args.controller)
+    domain = isolate(args.domain_id, args.discovery_range)
+    from xy_stage_bringup.graph import RunError, RunOptions, run_graph
+
+    out = Path(args.out) if args.out else Path("runs") / (
+        datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        + f"-{args.contour}-{args.controller}-{args.mode}")
+    rerun = None if args.rerun == "none" else args.rerun
+    print(f"xystage run: {preset.name} / {args.contour} / {args.controller}, {args.mode}, "
+          f"{'one process per node' if args.processes else 'one process'}; "
+          f"ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}; out {out}",
+          file=sys.stderr)
+    try:
+        summary = run_graph(RunOptions(preset=preset, contour=args.contour,
+                                       controller=args.controller, out=out, mode=args.mode,
+                                       processes=args.processes, rerun=rerun,
+                                       timeout=args.timeout))
+    except RunError as exc:
+        print(f"xystage: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_summary(summary))
+    return 0 if summary["outcome"] == "finished" else 1
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"outcome: {s['outcome']}" + (f" (fault: {s['fault']})" if s.get("fault") else "")]
+    if "ATE_um" in s:
+        lines.append(f"ATE {s['ATE_um']:.3f} um, TESD {s['TESD_um']:.3f} um, "
+                     f"contour error {s['contour_error_um']:.3f} um, "
+                     f"TV {s['TV_A_per_s']:.1f} A/s, HF {s['HF_mA']:.1f} mA over {s['ticks']} ticks")
+    if "rtf" in s:
+        lines.append(f"wall {s['wall_time_s']:.2f} s, RTF {s['rtf']:.2f}")
+    rt = s.get("realtime")
+    if rt:
+        lines.append("real time: " + ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in rt.items()))
+    lines.append(f"bag: {s['bag']}" + (f"  rrd: {s['rrd']}" if s.get("rrd") else ""))
+    if s.get("bag_error"):
+        lines.append(f"bag problem: {s['bag_error']}")
+    return "\n".join(lines)
+
+
 def cmd_presets(args) -> int:
     from xy_stage_bringup.presets import available_presets, find_preset
 
@@ -92,6 +145,25 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
     batch.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     batch.set_defaults(func=cmd_batch)
+
+    run = sub.add_parser("run", help="run the ROS 2 graph on one contour and record it")
+    run.add_argument("--preset", default="reference")
+    run.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
+    run.add_argument("--controller", default="afsmc", choices=CONTROLLER_NAMES)
+    run.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
+    run.add_argument("--out", help="run folder (must not exist; default runs/<time>-...)")
+    run.add_argument("--processes", action="store_true",
+                     help="one OS process per node (default: all nodes in one process)")
+    run.add_argument("--rerun", default="file",
+                     help="file (DIR/recording.rrd, default), none, spawn, or a viewer URL "
+                          "such as rerun+http://127.0.0.1:9876/proxy")
+    run.add_argument("--domain-id", type=int, default=None,
+                     help="ROS_DOMAIN_ID (default: a free one on this host)")
+    run.add_argument("--discovery-range", default="LOCALHOST",
+                     choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
+                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine only)")
+    run.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit [s]")
+    run.set_defaults(func=cmd_run)
 
     presets = sub.add_parser("presets", help="list the presets and their files")
     presets.set_defaults(func=cmd_presets)

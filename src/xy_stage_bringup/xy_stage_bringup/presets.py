@@ -10,24 +10,26 @@ out-of-range values and unknown choices are errors.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
 from afsmc_controller.controller import ControllerParams
-from afsmc_controller.parameters import CONTROLLER_PARAMETERS, controller_params
+from afsmc_controller.parameters import (CONTROLLER_NODE_PARAMETERS, CONTROLLER_PARAMETERS,
+                                         controller_params)
 from contour_planner.contours import Contour
 from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
+from stage_contract.schema import check_value
 from xy_stage_sim.parameters import axis_plant, stage_parameter_schema
 from xy_stage_sim.plant import AxisPlant
 
 NODE_SCHEMAS = {
     "/stage": stage_parameter_schema(),
     "/planner": PLANNER_PARAMETERS,
-    "/x/controller": CONTROLLER_PARAMETERS,
-    "/y/controller": CONTROLLER_PARAMETERS,
+    "/x/controller": CONTROLLER_NODE_PARAMETERS,
+    "/y/controller": {**CONTROLLER_NODE_PARAMETERS,
+                      "axis": dict(CONTROLLER_NODE_PARAMETERS["axis"], default="y")},
 }
 WILDCARD = "/**"
 
@@ -78,27 +80,6 @@ def _flatten(mapping: dict, prefix: str = "") -> dict:
     return flat
 
 
-def _type_name(value) -> str:
-    return {bool: "bool", int: "integer", float: "double", str: "string"}.get(type(value),
-                                                                          type(value).__name__)
-
-
-def check_value(name: str, value, spec: dict) -> str | None:
-    """Why ``value`` is not acceptable for the parameter ``spec``, or None when it is."""
-    default = spec["default"]
-    if type(value) is not type(default):
-        return f"expects a {_type_name(default)}, got {_type_name(value)} {value!r}"
-    if isinstance(value, float) and not math.isfinite(value):
-        return f"must be finite, got {value!r}"
-    if "range" in spec:
-        low, high = spec["range"]
-        if not low <= value <= high:
-            return f"must be in [{low:g}, {high:g}], got {value!r}"
-    if "choices" in spec and value not in spec["choices"]:
-        return f"must be one of {', '.join(spec['choices'])}, got {value!r}"
-    return None
-
-
 def validate_node_parameters(node: str, given: dict, source: str) -> dict:
     """Defaults of ``node`` updated with ``given``, every entry checked against the schema."""
     schema = NODE_SCHEMAS[node]
@@ -107,7 +88,7 @@ def validate_node_parameters(node: str, given: dict, source: str) -> dict:
         if name not in schema:
             raise PresetError(f"{source}: {node}: unknown parameter {name!r} "
                               f"(known: {', '.join(sorted(schema))})")
-        problem = check_value(name, value, schema[name])
+        problem = check_value(value, schema[name])
         if problem:
             raise PresetError(f"{source}: {node}: parameter {name!r} {problem}")
         values[name] = value
@@ -136,7 +117,7 @@ class Preset:
     def controller(self, axis: str, law: str | None = None) -> ControllerParams:
         values = dict(self.nodes[f"/{axis}/controller"])
         if law is not None:
-            problem = check_value("controller", law, CONTROLLER_PARAMETERS["controller"])
+            problem = check_value(law, CONTROLLER_PARAMETERS["controller"])
             if problem:
                 raise PresetError(f"controller {problem}")
             values["controller"] = law
@@ -144,7 +125,7 @@ class Preset:
 
     def contour(self, name: str | None = None) -> Contour:
         if name is not None:
-            problem = check_value("contour", name, PLANNER_PARAMETERS["contour"])
+            problem = check_value(name, PLANNER_PARAMETERS["contour"])
             if problem:
                 raise PresetError(f"contour {problem}")
         return planner_contour(self.nodes["/planner"], name)

@@ -15,6 +15,25 @@ STAGE_PARAMETERS = {
                         description="control sample time Ts: the command is held (ZOH) for Ts [s]"),
     "substeps": dict(default=10, range=(1, 1000),
                      description="RK4 sub-steps per sample (10 gives 10 kHz at Ts = 1 ms)"),
+    # node behaviour (the drive contract): none of these change the physics
+    "mode": dict(default="lockstep", choices=("lockstep", "realtime"),
+                 description="lockstep: step when every axis answered the tick and publish "
+                             "/clock; realtime: tick on the wall clock at 1/Ts"),
+    "joint_names": dict(default=("x", "y"), length=2,
+                        description="JointState names of the x and y axes"),
+    "max_ticks": dict(default=0, range=(0, 10**9),
+                      description="stop after this many plant steps (0: run until shut down)"),
+    "auto_enable": dict(default=False, description="servo on at start (else: call enable)"),
+    "expected_subscribers": dict(default=1, range=(0, 100),
+                                 description="lockstep: matched /joint_states subscribers "
+                                             "to wait for before tick 0"),
+    "command_timeout": dict(default=1.0, range=(1e-3, 3600.0),
+                            description="a command older than this (wall time) faults the "
+                                        "stage [s]"),
+    "start_delay": dict(default=0.1, range=(0.0, 60.0),
+                        description="realtime: wall time between enable and tick 0 [s]"),
+    "diagnostics_period": dict(default=0.1, range=(1e-3, 60.0),
+                               description="period of /diagnostics in stage time [s]"),
 }
 
 AXIS_PARAMETERS = {
@@ -54,7 +73,20 @@ AXIS_PARAMETERS = {
     "current_bandwidth": dict(default=1000.0, range=(1.0, 1e6),
                               description="bandwidth of the PI current loop [Hz]"),
     "voltage_limit": dict(default=100.0, range=(1e-3, 1e5), description="|V_q| limit [V]"),
+    # drive-side limits and start (not part of the physics)
+    "initial_position": dict(default=0.0, range=(-1.0, 1.0),
+                             description="position at start, at rest and stuck [m]"),
+    "travel_min": dict(default=-0.13, range=(-10.0, 10.0),
+                       description="lower travel limit; beyond it the stage faults [m]"),
+    "travel_max": dict(default=0.13, range=(-10.0, 10.0),
+                       description="upper travel limit [m] (paper: 260 mm x, 350 mm y)"),
+    "following_error_limit": dict(default=0.005, range=(0.0, 10.0),
+                                  description="|setpoint - position| beyond this faults the "
+                                              "stage [m]; 0 disables the check"),
 }
+
+
+AXIS_DEFAULT_OVERRIDES = {"y": {"travel_min": -0.175, "travel_max": 0.175}}
 
 
 def stage_parameter_schema() -> dict:
@@ -62,7 +94,8 @@ def stage_parameter_schema() -> dict:
     schema = dict(STAGE_PARAMETERS)
     for axis in AXES:
         for name, spec in AXIS_PARAMETERS.items():
-            schema[f"{axis}.{name}"] = spec
+            override = AXIS_DEFAULT_OVERRIDES.get(axis, {}).get(name)
+            schema[f"{axis}.{name}"] = spec if override is None else dict(spec, default=override)
     return schema
 
 

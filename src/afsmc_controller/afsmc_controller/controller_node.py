@@ -1,0 +1,140 @@
+"""Axis controller node: one per axis (namespace ``/x`` or ``/y``), the ROS shell of
+``afsmc_controller.controller``.
+
+Subscribes to ``/joint_states`` and ``/setpoint``; for every state of tick k it runs one
+control sample (``control_step``) with the setpoint of tick k and publishes
+``/<axis>/command`` (i_q* for tick k) and ``/<axis>/controller_state``. Setpoints arrive
+ahead of time and are buffered by tick; before the first one the controller holds the
+earliest it has, after the last one it holds the end point. In lockstep a state whose
+setpoint has not arrived yet waits for it. A state with NaN/inf is answered with zero
+current and an error, never with a computed command.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from afsmc_controller.controller import initial_adaptive_state, control_step
+from afsmc_controller.parameters import CONTROLLER_NODE_PARAMETERS, controller_params
+from stage_contract import topics
+from stage_contract.ros import COMMAND_QOS, SETPOINT_QOS, STATE_QOS, declare_schema, watch_schema
+from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
+
+
+class ControllerNode(Node):
+    """FSMC-sgn, FSMC-sat or AFSMC on one axis."""
+
+    def __init__(self, **kwargs):
+        super().__init__(topics.CONTROLLER_NODE, **kwargs)
+        self.values = declare_schema(self, CONTROLLER_NODE_PARAMETERS)
+        self.axis = self.values["axis"]
+        self.joint = self.values["joint_name"] or self.axis
+        self.params = controller_params(self.values)
+        self.adaptive = initial_adaptive_state(self.params)
+        self.sample_ns = topics.seconds_to_ns(self.params.sample_time)
+        self.setpoints: dict[int, ContourSetpoint] = {}
+        self.first_tick: int | None = None
+        self.last_setpoint: ContourSetpoint | None = None
+        self.waiting: JointState | None = None
+        self.answered = -1
+        self.joint_index: int | None = None
+        watch_schema(self, CONTROLLER_NODE_PARAMETERS, self.on_parameters)
+
+        self.command_pub = self.create_publisher(AxisCommand, topics.command_topic(self.axis),
+                                                 COMMAND_QOS)
+        self.state_pub = self.create_publisher(ControllerState,
+                                               topics.controller_state_topic(self.axis), COMMAND_QOS)
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
+                               f"(joint {self.joint!r})")
+
+    def on_parameters(self, changes: dict) -> None:
+        self.values.update(changes)
+        self.params = controller_params(self.values)
+        self.get_logger().info(f"gains changed: {changes}")
+
+    def on_setpoint(self, msg: ContourSetpoint) -> None:
+        self.setpoints[msg.tick] = msg
+        if self.first_tick is None or msg.tick < self.first_tick:
+            self.first_tick = msg.tick
+        if msg.last:
+            self.last_setpoint = msg
+        if self.waiting is not None:
+            state, self.waiting = self.waiting, None
+            self.on_state(state)
+
+    def setpoint_for(self, tick: int) -> ContourSetpoint | None:
+        found = self.setpoints.pop(tick, None)
+        if found is not None:
+            for old in [t for t in self.setpoints if t < tick]:
+                del self.setpoints[old]
+            return found
+        if self.last_setpoint is not None and tick > self.last_setpoint.tick:
+            return self.last_setpoint
+        if self.first_tick is not None and tick < self.first_tick:
+            return self.setpoints.get(self.first_tick)
+        return None
+
+    def on_state(self, msg: JointState) -> None:
+        tick = topics.tick_of(topics.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+                              self.sample_ns)
+        if tick <= self.answered:
+            return
+        if self.joint_index is None or self.joint_index >= len(msg.name) \
+                or msg.name[self.joint_index] != self.joint:
+            if self.joint not in msg.name:
+                self.get_logger().error(f"joint {self.joint!r} not in JointState {list(msg.name)}",
+                                        throttle_duration_sec=1.0)
+                return
+            self.joint_index = list(msg.name).index(self.joint)
+        setpoint = self.setpoint_for(tick)
+        if setpoint is None:
+            self.waiting = msg                      # the planner has not reached this tick yet
+            return
+        i = self.joint_index
+        position, velocity = msg.position[i], msg.velocity[i]
+        if self.axis == "x":
+            ref = (setpoint.x, setpoint.vx, setpoint.ax)
+        else:
+            ref = (setpoint.y, setpoint.vy, setpoint.ay)
+        start = time.perf_counter()
+        if all(math.isfinite(v) for v in (position, velocity, *ref)):
+            u, e, e_dot, s, f_hat, g_hat, u_p = control_step(self.params, self.adaptive,
+                                                             position, velocity, *ref)
+        else:
+            self.get_logger().error(f"non-finite input at tick {tick}: position {position}, "
+                                    f"velocity {velocity}, setpoint {ref}; commanding 0 A",
+                                    throttle_duration_sec=1.0)
+            u = e = e_dot = s = f_hat = g_hat = u_p = 0.0
+        compute = time.perf_counter() - start
+        self.answered = tick
+        command = AxisCommand(tick=tick, current=u, force=self.values["force_constant"] * u)
+        command.header.stamp = msg.header.stamp
+        self.command_pub.publish(command)
+        unit = self.params.length_unit
+        state = ControllerState(tick=tick, axis=self.axis, controller=self.values["controller"],
+                                reference=ref[0], e=e * unit, e_dot=e_dot * unit, s=s,
+                                f_hat=f_hat, g_hat=g_hat, u_switch=u_p, current=u,
+                                theta_f_norm=float(self.norm(self.adaptive.theta_f)),
+                                theta_g_norm=float(self.norm(self.adaptive.theta_g)),
+                                theta_p_norm=float(self.norm(self.adaptive.theta_p)),
+                                compute_time=compute)
+        state.header.stamp = msg.header.stamp
+        self.state_pub.publish(state)
+
+    @staticmethod
+    def norm(v) -> float:
+        return math.sqrt(float(v @ v))
+
+
+def main(args=None) -> None:
+    from stage_contract.ros import spin_node
+    spin_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+"""The ROS side of the contract: QoS profiles and parameters declared from a schema."""
+from __future__ import annotations
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from stage_contract.schema import check_value
+
+# Lockstep needs every message: reliable, and a history deep enough for the planner's
+# look-ahead window. State and commands are volatile (a late joiner gets the next tick);
+# setpoints are transient-local so a controller or recorder that joins late still gets
+# the window that was streamed before it matched.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = STATE_QOS
+SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+def descriptor(name: str, spec: dict) -> ParameterDescriptor:
+    """A ParameterDescriptor with the description, range and read-only flag of ``spec``."""
+    text = spec.get("description", "")
+    if "choices" in spec:
+        text += f" (one of: {', '.join(spec['choices'])})"
+    d = ParameterDescriptor(name=name, description=text,
+                            read_only=bool(spec.get("read_only", not spec.get("dynamic", False))))
+    if "range" in spec:
+        low, high = spec["range"]
+        if isinstance(spec["default"], bool):
+            pass
+        elif isinstance(spec["default"], int):
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+        elif isinstance(spec["default"], float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                         to_value=float(high), step=0.0)]
+    return d
+
+
+def declare_schema(node, schema: dict) -> dict:
+    """Declare every parameter of ``schema`` on ``node``; return their validated values.
+
+    Values come from the node's parameter overrides (``--params-file``, ``-p``) or the
+    defaults. A value that breaks the schema raises ``ValueError`` naming the parameter.
+    Parameters marked ``dynamic`` can be set later; ``watch_schema`` validates those.
+    """
+    values = {}
+    for name, spec in schema.items():
+        value = node.declare_parameter(name, spec["default"], descriptor(name, spec)).value
+        if isinstance(spec["default"], tuple):
+            value = tuple(value)
+        problem = check_value(value, spec)
+        if problem:
+            raise ValueError(f"{node.get_fully_qualified_name()}: parameter {name!r} {problem}")
+        values[name] = value
+    return values
+
+
+def watch_schema(node, schema: dict, on_change) -> None:
+    """Validate parameter sets against ``schema`` and hand accepted changes to ``on_change``."""
+
+    def callback(params):
+        changes = {}
+        for p in params:
+            spec = schema.get(p.name)
+            if spec is None:
+                continue
+            problem = check_value(p.value, spec)
+            if problem:
+                return SetParametersResult(successful=False, reason=f"{p.name} {problem}")
+            changes[p.name] = p.value
+        if changes:
+            on_change(changes)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+def spin_node(node_class, args=None) -> None:
+    """``main`` of a node process: init, spin on the EventsExecutor, shut down cleanly.
+
+    SIGINT and SIGTERM end the spin; the node's ``stop()`` (if any) runs before it is
+    destroyed. Spins with a timeout: this wheel's EventsExecutor burns a core without one.
+    """
+    import signal
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init(args=args)
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    node = None
+    try:
+        node = node_class()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not stopping:
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, "stop"):
+                node.stop()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

@@ -1,0 +1,364 @@
+"""Run the ROS 2 graph: stage, planner, two axis controllers and the recorder.
+
+``run_graph`` resolves a preset into one parameter file, starts the nodes (all in this
+process on the EventsExecutor, or one OS process per node talking over DDS), waits until
+the graph is connected, enables the stage, runs the contour and writes a run folder:
+
+    <out>/params.yaml     the resolved parameters of every node (ROS 2 parameter file)
+    <out>/bag/            rosbag2, MCAP: every topic of the run
+    <out>/recording.rrd   the Rerun recording (unless Rerun goes to a viewer or is off)
+    <out>/summary.json    metrics and timing
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from stage_contract import topics
+from xy_stage_bringup.bag import BagError, read_messages
+from xy_stage_bringup.metrics import tracking_metrics
+from xy_stage_bringup.presets import Preset
+
+NODE_MODULES = {   # node name -> (python module, extra ROS args)
+    "/stage": ("xy_stage_sim.stage_node", []),
+    "/planner": ("contour_planner.planner_node", []),
+    "/x/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/x"]),
+    "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
+}
+REALTIME_LEAD_TICKS = 200
+
+
+class RunError(RuntimeError):
+    """A run that could not start or did not finish; the message says why."""
+
+
+@dataclass
+class RunOptions:
+    preset: Preset
+    contour: str
+    controller: str
+    out: Path
+    mode: str = "lockstep"
+    processes: bool = False          # one OS process per node
+    rerun: str | None = "file"       # "file" (out/recording.rrd), "spawn", a gRPC url, None
+    timeout: float = 600.0           # wall-clock limit of the whole run [s]
+    progress: bool = True
+
+
+def resolved_parameters(opts: RunOptions) -> dict:
+    """The parameters of every node for this run, from the preset and the options."""
+    nodes = copy.deepcopy(opts.preset.nodes)
+    contour = opts.preset.contour(opts.contour)
+    ticks = int(round(contour.duration / opts.preset.sample_time))
+    lead = REALTIME_LEAD_TICKS if opts.mode == "realtime" else 0
+    stage = nodes["/stage"]
+    stage.update(mode=opts.mode, max_ticks=lead + ticks, auto_enable=False,
+                 expected_subscribers=4)
+    stage["x.initial_position"], stage["y.initial_position"] = map(float, contour.start)
+    nodes["/planner"].update(contour=opts.contour, lead_ticks=lead)
+    for axis in topics.AXES:
+        nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
+    return nodes
+
+
+def write_parameter_file(path: Path, nodes: dict) -> None:
+    document = {}
+    for node, values in nodes.items():
+        tree: dict = {}
+        for name, value in values.items():
+            *parents, leaf = name.split(".")
+            branch = tree
+            for parent in parents:
+                branch = branch.setdefault(parent, {})
+            branch[leaf] = list(value) if isinstance(value, tuple) else value
+        document[node] = {"ros__parameters": tree}
+    class Dumper(yaml.SafeDumper):
+        pass
+
+    # quote every string value: rcl's parser reads a bare y or n as a bool
+    Dumper.add_representer(str, lambda d, v: d.represent_scalar("tag:yaml.org,2002:str", v,
+                                                                 style='"'))
+    path.write_text("# resolved parameters of this run (ROS 2 parameter file)\n"
+                    + yaml.dump(document, Dumper=Dumper, sort_keys=False))
+
+
+class Graph:
+    """The running nodes and how to watch them."""
+
+    def __init__(self, opts: RunOptions, params_file: Path, bag_path: Path, sink):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_srvs.srv import SetBool
+
+        from stage_contract.ros import DIAGNOSTICS_QOS
+        from xy_stage_bringup.recorder import RecorderNode
+
+        self.opts = opts
+        self.children: dict[str, subprocess.Popen] = {}
+        self.stage = None
+        self.stage_status: dict[str, str] = {}
+        self.context_args = ["--ros-args", "--params-file", str(params_file)]
+        rclpy.init(args=["xystage", *self.context_args])
+        self.executor = EventsExecutor()
+        self.nodes = []
+        if opts.processes:
+            self.start_processes(params_file)
+        else:
+            from afsmc_controller.controller_node import ControllerNode
+            from contour_planner.planner_node import PlannerNode
+            from xy_stage_sim.stage_node import StageNode
+            self.stage = StageNode()
+            self.nodes += [self.stage, PlannerNode(),
+                           ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
+        self.recorder = RecorderNode(bag_path, sink)
+        self.launcher = rclpy.create_node("xystage")
+        self.nodes += [self.recorder, self.launcher]
+        self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
+        self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                          self.on_diagnostics, DIAGNOSTICS_QOS)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def start_processes(self, params_file: Path) -> None:
+        for name, (module, extra) in NODE_MODULES.items():
+            command = [sys.executable, "-m", module, *self.context_args, *extra]
+            self.children[name] = subprocess.Popen(command, env=os.environ.copy())
+
+    def on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.hardware_id == "xy_stage_sim":
+                self.stage_status = {kv.key: kv.value for kv in status.values}
+                self.stage_status["level"] = str(int.from_bytes(status.level, "little")
+                                                 if isinstance(status.level, bytes)
+                                                 else status.level)
+                self.stage_status["message"] = status.message
+
+    def spin(self, seconds: float = 0.05) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def dead_children(self) -> list[str]:
+        return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()
+                if p.poll() is not None]
+
+    @property
+    def finished(self) -> bool:
+        if self.stage is not None:
+            return self.stage.finished
+        return self.stage_status.get("finished") == "True"
+
+    @property
+    def tick(self) -> int:
+        if self.stage is not None:
+            return self.stage.tick
+        return int(self.stage_status.get("tick", 0))
+
+    @property
+    def fault(self) -> str:
+        if self.stage is not None:
+            return self.stage.fault or ""
+        return self.stage_status.get("fault", "")
+
+    def wait_connected(self, timeout: float) -> None:
+        """Until every recorded topic has its publisher and the enable service is up."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.spin(0.05)
+            dead = self.dead_children()
+            if dead:
+                raise RunError("a node died during start-up: " + "; ".join(dead))
+            missing = [t for t, n in self.recorder.publisher_counts().items() if n == 0]
+            if not missing and self.enable_client.service_is_ready():
+                return
+        raise RunError(f"the graph did not connect within {timeout:.0f} s; no publisher on: "
+                       + ", ".join(missing or ["(enable service)"]))
+
+    def enable(self) -> None:
+        from std_srvs.srv import SetBool
+        future = self.enable_client.call_async(SetBool.Request(data=True))
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            self.spin(0.05)
+        if not future.done() or not future.result().success:
+            raise RunError("the stage did not accept the enable request")
+
+    def shutdown(self) -> None:
+        import rclpy
+        for p in self.children.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 5.0
+        for p in self.children.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        if self.stage is not None:
+            self.stage.stop()
+        self.recorder.close()
+        for node in self.nodes:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def expected_counts(nodes: dict) -> dict:
+    ticks = nodes["/stage"]["max_ticks"] + 1
+    counts = {topics.JOINT_STATES: ticks, topics.CLOCK: ticks, topics.SETPOINT: ticks}
+    for axis in topics.AXES:
+        counts[topics.command_topic(axis)] = ticks
+        counts[topics.controller_state_topic(axis)] = ticks
+    return counts
+
+
+def run_graph(opts: RunOptions) -> dict:
+    """Run the graph once; returns the summary (also written to ``summary.json``)."""
+    out = Path(opts.out)
+    if out.exists():
+        raise RunError(f"{out} exists already; choose a new --out (runs are never overwritten)")
+    out.mkdir(parents=True)
+    nodes = resolved_parameters(opts)
+    params_file = out / "params.yaml"
+    write_parameter_file(params_file, nodes)
+    sink = None
+    rrd = None
+    if opts.rerun:
+        from xy_stage_bringup.rerun_sink import RerunSink
+        target = str(out / "recording.rrd") if opts.rerun == "file" else opts.rerun
+        rrd = target if opts.rerun == "file" else None
+        sink = RerunSink(target, recording_name=out.name)
+    bag_path = out / "bag"
+    interrupted: list[str] = []
+    previous = {s: signal.signal(s, lambda n, f: interrupted.append(signal.Signals(n).name))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    graph = None
+    outcome = "finished"
+    start_wall = None
+    try:
+        graph = Graph(opts, params_file, bag_path, sink)
+        graph.wait_connected(timeout=60.0)
+        graph.enable()
+        start_wall = time.monotonic()
+        deadline = start_wall + opts.timeout
+        last_report = start_wall
+        total = nodes["/stage"]["max_ticks"]
+        while not graph.finished:
+            graph.spin(0.05)
+            now = time.monotonic()
+            if interrupted:
+                outcome = f"interrupted by {interrupted[0]}"
+                break
+            dead = graph.dead_children()
+            if dead:
+                outcome = "node died: " + "; ".join(dead)
+                break
+            if now > deadline:
+                outcome = f"timed out after {opts.timeout:.0f} s at tick {graph.tick}"
+                break
+            if opts.mode == "lockstep" and graph.fault and now - last_report > 2.0:
+                outcome = f"fault: {graph.fault}"
+                break
+            if opts.progress and now - last_report >= 1.0:
+                last_report = now
+                rtf = graph.tick * opts.preset.sample_time / (now - start_wall)
+                print(f"  tick {graph.tick}/{total} ({100 * graph.tick / max(total, 1):.0f} %),"
+                      f" RTF {rtf:.2f}" + (f", FAULT: {graph.fault}" if graph.fault else ""),
+                      file=sys.stderr, flush=True)
+        wall = time.monotonic() - start_wall
+        # let the recorder drain what is still in flight
+        expected = expected_counts(nodes) if opts.mode == "lockstep" else {}
+        drain_until = time.monotonic() + 3.0
+        while time.monotonic() < drain_until:
+            graph.spin(0.02)
+            if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
+                break
+        realtime = graph.stage.stats.summary(opts.preset.sample_time) \
+            if (graph.stage is not None and opts.mode == "realtime") else None
+        if realtime is None and opts.mode == "realtime":
+            realtime = {k: _number(v) for k, v in graph.stage_status.items()
+                        if k.startswith(("tick_rate", "deadline", "late", "missing", "latency"))}
+        fault = graph.fault
+        counts = dict(graph.recorder.counts)
+    except RunError as exc:
+        outcome = f"failed: {exc}"
+        wall, realtime, fault, counts = 0.0, None, "", {}
+    finally:
+        if graph is not None:
+            graph.shutdown()
+        elif sink is not None:
+            sink.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    summary = {"outcome": outcome, "preset": opts.preset.name, "contour": opts.contour,
+               "controller": opts.controller, "mode": opts.mode,
+               "processes": "one per node" if opts.processes else "one",
+               "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID"),
+               "bag": str(bag_path), "rrd": rrd, "params": str(params_file),
+               "wall_time_s": wall, "fault": fault, "messages": counts}
+    if bag_path.exists():
+        try:
+            summary.update(bag_metrics(bag_path, opts, nodes))
+        except BagError as exc:
+            summary["bag_error"] = str(exc)
+        if summary.get("ticks") and wall > 0:
+            summary["rtf"] = summary["ticks"] * opts.preset.sample_time / wall
+    if realtime is not None:
+        summary["realtime"] = realtime
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _number(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
+    """ATE, TESD, TV, HF and contour error of a run, from its bag.
+
+    Every message is keyed by its tick (stamp / Ts); the metrics use the ticks from the
+    planner's first setpoint on that have both a state and a setpoint. A tick an axis did
+    not answer holds that axis's previous command, as the drive does.
+    """
+    ts_ns = topics.seconds_to_ns(opts.preset.sample_time)
+    positions, setpoints, currents = {}, {}, {"x": {}, "y": {}}
+    wanted = {topics.JOINT_STATES, topics.SETPOINT, *(topics.command_topic(a) for a in topics.AXES)}
+    for topic, _, msg in read_messages(bag_path, wanted):
+        if topic == topics.JOINT_STATES:
+            tick = topics.tick_of(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                                  ts_ns)
+            positions[tick] = (msg.position[0], msg.position[1])
+        elif topic == topics.SETPOINT:
+            setpoints[int(msg.tick)] = (msg.x, msg.y)
+        else:
+            currents[topic.split("/")[1]][int(msg.tick)] = msg.current
+    ticks = [k for k in sorted(positions) if k in setpoints]
+    if len(ticks) < 2:
+        raise BagError(f"{bag_path}: fewer than two ticks with both a state and a setpoint")
+    reference = np.array([setpoints[k] for k in ticks])
+    actual = np.array([positions[k] for k in ticks])
+    current = np.zeros((len(ticks), 2))
+    for j, axis in enumerate(topics.AXES):
+        held = 0.0
+        for i, k in enumerate(ticks):
+            held = currents[axis].get(k, held)
+            current[i, j] = held
+    contour = opts.preset.contour(opts.contour)
+    metrics = tracking_metrics(reference, actual, current, opts.preset.sample_time, contour)
+    metrics["ticks"] = len(ticks) - 1
+    return metrics

@@ -1,0 +1,74 @@
+"""Recorder node: every topic of a run into a rosbag2 MCAP bag, from the raw CDR bytes.
+
+Subscribes with ``raw=True`` and writes the received bytes unchanged (no deserialisation
+on the hot path), with the offered QoS profiles and the message definitions. The bag
+timestamp of a message is its own stamp (t_k), so a lockstep run gives the same bag
+contents every time. ``close()`` finishes the bag; the entrypoint calls it on SIGINT and
+SIGTERM too, so an interrupted run still leaves a readable bag. An existing output path is
+an error, never overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes
+of the topics it asks for.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from rclpy.node import Node
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from stage_contract import ros as contract
+from stage_contract import topics
+from xy_stage_bringup.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
+
+QOS_OF_TOPIC = {
+    topics.CLOCK: contract.CLOCK_QOS,
+    topics.JOINT_STATES: contract.STATE_QOS,
+    topics.SETPOINT: contract.SETPOINT_QOS,
+    topics.DIAGNOSTICS: contract.DIAGNOSTICS_QOS,
+}
+
+
+def message_class(type_name: str):
+    package, _, name = type_name.split("/")
+    module = __import__(f"{package}.msg", fromlist=[name])
+    return getattr(module, name)
+
+
+class RecorderNode(Node):
+    def __init__(self, bag_path: Path, sink=None, **kwargs):
+        super().__init__(topics.RECORDER_NODE, **kwargs)
+        self.bag_path = Path(bag_path)
+        self.writer = Writer(self.bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.sink = sink
+        self.counts: dict[str, int] = {}
+        self.closed = False
+        store = typestore()
+        self.subscriptions_by_topic = {}
+        for topic, type_name in recorded_topics():
+            qos = QOS_OF_TOPIC.get(topic, contract.COMMAND_QOS)
+            connection = self.writer.add_connection(topic, type_name, typestore=store,
+                                                    offered_qos_profiles=[to_bag_qos(qos)])
+            wants = sink is not None and topic in sink.topics
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                message_class(type_name), topic,
+                lambda data, c=connection, t=topic, w=wants: self.on_message(c, t, data, w),
+                qos, raw=True)
+            self.counts[topic] = 0
+
+    def on_message(self, connection, topic: str, data: bytes, to_sink: bool) -> None:
+        if self.closed:
+            return
+        self.writer.write(connection, stamp_of_cdr(data), data)
+        self.counts[topic] += 1
+        if to_sink:
+            self.sink.add(topic, data)
+
+    def publisher_counts(self) -> dict[str, int]:
+        return {t: s.get_publisher_count() for t, s in self.subscriptions_by_topic.items()}
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+            if self.sink is not None:
+                self.sink.close()
