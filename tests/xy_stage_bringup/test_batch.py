@@ -11,30 +11,6 @@ import pytest
 from xy_stage_bringup.batch import COLUMN, run_batch, run_case
 from xy_stage_bringup.presets import load_preset
 
-SHORT = """
-/**:
-  ros__parameters:
-    sample_time: 0.001
-/planner:
-  ros__parameters:
-    duration: 0.4
-    ramp_time: 0.1
-"""
-
-
-@pytest.fixture(scope="module")
-def short_preset(tmp_path_factory):
-    reference = load_preset("reference").path.read_text()
-    path = tmp_path_factory.mktemp("preset") / "short.yaml"
-    # the reference file with a short contour: later keys of a YAML mapping may not repeat,
-    # so rewrite the planner's duration and ramp in place
-    text = reference.replace("    duration: 10.0 ", "    duration: 0.4 ").replace(
-        "    ramp_time: 0.5 ", "    ramp_time: 0.1 ")
-    assert text != reference
-    path.write_text(text)
-    return path
-
-
 def test_compiled_engine_equals_plain_python(short_preset, tmp_path):
     script = textwrap.dedent(f"""
         import json, sys

@@ -47,6 +47,8 @@ class ControllerNode(Node):
                                                  COMMAND_QOS)
         self.state_pub = self.create_publisher(ControllerState,
                                                topics.controller_state_topic(self.axis), COMMAND_QOS)
+        self.command_msg = AxisCommand()
+        self.state_msg = ControllerState(axis=self.axis, controller=self.values["controller"])
         self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
         self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
@@ -55,6 +57,7 @@ class ControllerNode(Node):
     def on_parameters(self, changes: dict) -> None:
         self.values.update(changes)
         self.params = controller_params(self.values)
+        self.state_msg.controller = self.values["controller"]
         self.get_logger().info(f"gains changed: {changes}")
 
     def on_setpoint(self, msg: ContourSetpoint) -> None:
@@ -70,8 +73,7 @@ class ControllerNode(Node):
     def setpoint_for(self, tick: int) -> ContourSetpoint | None:
         found = self.setpoints.pop(tick, None)
         if found is not None:
-            for old in [t for t in self.setpoints if t < tick]:
-                del self.setpoints[old]
+            self.setpoints.pop(tick - 1, None)     # ticks come in order: nothing older stays
             return found
         if self.last_setpoint is not None and tick > self.last_setpoint.tick:
             return self.last_setpoint
@@ -112,23 +114,22 @@ class ControllerNode(Node):
             u = e = e_dot = s = f_hat = g_hat = u_p = 0.0
         compute = time.perf_counter() - start
         self.answered = tick
-        command = AxisCommand(tick=tick, current=u, force=self.values["force_constant"] * u)
+        command = self.command_msg              # reused: publish() serialises it at once
         command.header.stamp = msg.header.stamp
+        command.tick, command.current, command.force = tick, u, self.values["force_constant"] * u
         self.command_pub.publish(command)
         unit = self.params.length_unit
-        state = ControllerState(tick=tick, axis=self.axis, controller=self.values["controller"],
-                                reference=ref[0], e=e * unit, e_dot=e_dot * unit, s=s,
-                                f_hat=f_hat, g_hat=g_hat, u_switch=u_p, current=u,
-                                theta_f_norm=float(self.norm(self.adaptive.theta_f)),
-                                theta_g_norm=float(self.norm(self.adaptive.theta_g)),
-                                theta_p_norm=float(self.norm(self.adaptive.theta_p)),
-                                compute_time=compute)
+        state = self.state_msg
         state.header.stamp = msg.header.stamp
+        state.tick, state.reference, state.e, state.e_dot, state.s = tick, ref[0], e * unit, \
+            e_dot * unit, s
+        state.f_hat, state.g_hat, state.u_switch, state.current = f_hat, g_hat, u_p, u
+        a = self.adaptive
+        state.theta_f_norm = math.sqrt(a.theta_f @ a.theta_f)
+        state.theta_g_norm = math.sqrt(a.theta_g @ a.theta_g)
+        state.theta_p_norm = math.sqrt(a.theta_p @ a.theta_p)
+        state.compute_time = compute
         self.state_pub.publish(state)
-
-    @staticmethod
-    def norm(v) -> float:
-        return math.sqrt(float(v @ v))
 
 
 def main(args=None) -> None:

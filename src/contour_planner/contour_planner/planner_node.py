@@ -32,11 +32,12 @@ class Segment:
         self.shift = np.asarray(shift, dtype=float)
         self.samples = int(round(contour.duration / sample_time))
         self.end_tick = start_tick + self.samples
+        # the whole reference at once (vectorised), the same samples the batch engine uses
+        self.table = contour.sample(np.arange(self.samples + 1) * sample_time)
+        self.table[:, 0:2] += self.shift
 
-    def reference(self, ticks: np.ndarray) -> np.ndarray:
-        ref = self.contour.sample((ticks - self.start_tick) * self.sample_time)
-        ref[:, 0:2] += self.shift
-        return ref
+    def reference(self, tick: int) -> np.ndarray:
+        return self.table[tick - self.start_tick]
 
     @property
     def end_point(self) -> np.ndarray:
@@ -55,6 +56,7 @@ class PlannerNode(Node):
         self.next_tick: int | None = None   # the next tick to publish
         self.time_origin_ns = 0
         self.pub = self.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
+        self.msg = ContourSetpoint()     # reused: publish() serialises it at once
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
         self.create_service(StartContour, topics.START_CONTOUR_SERVICE, self.on_start_contour)
         self.get_logger().info(f"planner: {self.contour.name}, {self.contour.duration} s, "
@@ -104,14 +106,14 @@ class PlannerNode(Node):
                                              shift))
                 continue
             last_tick = min(horizon, segment.end_tick)
-            ticks = np.arange(self.next_tick, last_tick + 1)
-            ref = segment.reference(ticks)
-            for tick, row in zip(ticks, ref):
-                msg = ContourSetpoint(tick=int(tick), x=row[0], y=row[1], vx=row[2], vy=row[3],
-                                      ax=row[4], ay=row[5], contour=segment.contour.name,
-                                      last=bool(tick == segment.end_tick and not self.queued))
+            msg = self.msg
+            msg.contour = segment.contour.name
+            for tick in range(self.next_tick, last_tick + 1):
+                x, y, vx, vy, ax, ay = segment.reference(tick).tolist()
+                msg.tick, msg.x, msg.y, msg.vx, msg.vy, msg.ax, msg.ay = tick, x, y, vx, vy, ax, ay
+                msg.last = tick == segment.end_tick and not self.queued
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
-                    self.time_origin_ns + int(tick) * self.sample_ns, 1_000_000_000)
+                    self.time_origin_ns + tick * self.sample_ns, 1_000_000_000)
                 self.pub.publish(msg)
             self.next_tick = last_tick + 1
 

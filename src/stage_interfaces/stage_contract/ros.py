@@ -84,6 +84,21 @@ def watch_schema(node, schema: dict, on_change) -> None:
     node.add_on_set_parameters_callback(callback)
 
 
+def spin_and_service(executor, nodes, timeout: float = 0.05) -> None:
+    """One executor turn, then the real-time service of the nodes that have one.
+
+    A node with ``next_wakeup()`` and ``service()`` (the stage in real-time mode) is served
+    from the spinning thread itself: the executor waits at most until its next deadline.
+    """
+    for node in nodes:
+        if hasattr(node, "next_wakeup"):
+            timeout = min(timeout, node.next_wakeup())
+    executor.spin_once(timeout_sec=timeout)
+    for node in nodes:
+        if hasattr(node, "service"):
+            node.service()
+
+
 def spin_node(node_class, args=None) -> None:
     """``main`` of a node process: init, spin on the EventsExecutor, shut down cleanly.
 
@@ -94,17 +109,19 @@ def spin_node(node_class, args=None) -> None:
 
     import rclpy
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stopping = []
-    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
     node = None
     try:
         node = node_class()
         executor = EventsExecutor()
         executor.add_node(node)
         while rclpy.ok() and not stopping:
-            executor.spin_once(timeout_sec=0.1)
+            spin_and_service(executor, [node])
     except KeyboardInterrupt:
         pass
     finally:

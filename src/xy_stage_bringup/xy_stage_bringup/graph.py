@@ -36,6 +36,7 @@ NODE_MODULES = {   # node name -> (python module, extra ROS args)
     "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
 }
 REALTIME_LEAD_TICKS = 200
+CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 
 
 class RunError(RuntimeError):
@@ -109,7 +110,10 @@ class Graph:
         self.stage = None
         self.stage_status: dict[str, str] = {}
         self.context_args = ["--ros-args", "--params-file", str(params_file)]
-        rclpy.init(args=["xystage", *self.context_args])
+        from rclpy.signals import SignalHandlerOptions
+        # signals are ours: SIGINT/SIGTERM end the run cleanly (the bag is closed)
+        rclpy.init(args=["xystage", *self.context_args],
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.executor = EventsExecutor()
         self.nodes = []
         if opts.processes:
@@ -145,7 +149,8 @@ class Graph:
                 self.stage_status["message"] = status.message
 
     def spin(self, seconds: float = 0.05) -> None:
-        self.executor.spin_once(timeout_sec=seconds)
+        from stage_contract.ros import spin_and_service
+        spin_and_service(self.executor, self.nodes, seconds)
 
     def dead_children(self) -> list[str]:
         return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()
@@ -234,12 +239,12 @@ def run_graph(opts: RunOptions) -> dict:
     params_file = out / "params.yaml"
     write_parameter_file(params_file, nodes)
     sink = None
-    rrd = None
-    if opts.rerun:
+    rrd = out / "recording.rrd" if opts.rerun == "file" else None
+    if opts.rerun and opts.rerun != "file":
+        # live to a viewer: stream during the run (an .rrd file is written from the bag after
+        # the run instead, which costs the 1 kHz loop nothing)
         from xy_stage_bringup.rerun_sink import RerunSink
-        target = str(out / "recording.rrd") if opts.rerun == "file" else opts.rerun
-        rrd = target if opts.rerun == "file" else None
-        sink = RerunSink(target, recording_name=out.name)
+        sink = RerunSink(opts.rerun, recording_name=out.name)
     bag_path = out / "bag"
     interrupted: list[str] = []
     previous = {s: signal.signal(s, lambda n, f: interrupted.append(signal.Signals(n).name))
@@ -249,14 +254,16 @@ def run_graph(opts: RunOptions) -> dict:
     start_wall = None
     try:
         graph = Graph(opts, params_file, bag_path, sink)
-        graph.wait_connected(timeout=60.0)
+        graph.wait_connected(timeout=CONNECT_TIMEOUT)
         graph.enable()
         start_wall = time.monotonic()
         deadline = start_wall + opts.timeout
         last_report = start_wall
         total = nodes["/stage"]["max_ticks"]
         while not graph.finished:
-            graph.spin(0.05)
+            turn_end = time.monotonic() + 0.1
+            while time.monotonic() < turn_end and not graph.finished:
+                graph.spin(0.05)
             now = time.monotonic()
             if interrupted:
                 outcome = f"interrupted by {interrupted[0]}"
@@ -306,11 +313,15 @@ def run_graph(opts: RunOptions) -> dict:
                "controller": opts.controller, "mode": opts.mode,
                "processes": "one per node" if opts.processes else "one",
                "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID"),
-               "bag": str(bag_path), "rrd": rrd, "params": str(params_file),
+               "bag": str(bag_path), "rrd": str(rrd) if rrd else None,
+               "params": str(params_file),
                "wall_time_s": wall, "fault": fault, "messages": counts}
     if bag_path.exists():
         try:
             summary.update(bag_metrics(bag_path, opts, nodes))
+            if rrd is not None:
+                from xy_stage_bringup.rerun_sink import rrd_from_bag
+                rrd_from_bag(bag_path, rrd, recording_name=out.name)
         except BagError as exc:
             summary["bag_error"] = str(exc)
         if summary.get("ticks") and wall > 0:

@@ -118,3 +118,21 @@ class RerunSink:
         self.flush()
         self.stream.flush()
         self.stream.disconnect()
+
+
+def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None) -> int:
+    """Write the Rerun recording of a bag (all its ticks in a few ``send_columns`` calls);
+    returns the number of messages converted."""
+    from rosbags.rosbag2 import Reader
+
+    sink = RerunSink(str(rrd_path), flush_every=10**9, recording_name=recording_name)
+    count = 0
+    try:
+        with Reader(bag_path) as reader:
+            connections = [c for c in reader.connections if c.topic in sink.topics]
+            for connection, _, data in reader.messages(connections=connections):
+                sink.add(connection.topic, bytes(data))
+                count += 1
+    finally:
+        sink.close()
+    return count

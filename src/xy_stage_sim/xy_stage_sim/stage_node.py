@@ -7,7 +7,8 @@ converts messages, keeps time and watches for faults.
 
 Lockstep: the stage owns time. It publishes ``/clock`` and the state of tick k, waits until
 every axis has answered tick k, holds the commands for one sample and publishes tick k+1.
-Realtime: a thread ticks on absolute wall-clock deadlines; at deadline k+1 it applies the
+Realtime: ticks on absolute wall-clock deadlines (served by the spinning thread, see
+``service``); at deadline k+1 it applies the
 command that answered tick k (or, if none arrived in time, the newest one: counted late or
 missing) over [t_k, t_k+1] and publishes tick k+1.
 
@@ -102,6 +103,8 @@ class StageNode(Node):
         self.lock = threading.Lock()
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
 
+        self.clock_msg = Clock()
+        self.state_msg = JointState(name=self.joint_names)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
@@ -113,15 +116,13 @@ class StageNode(Node):
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.watchdog = self.create_timer(0.01, self.on_watchdog)
-        self.thread: threading.Thread | None = None
-        self.stop_event = threading.Event()
         self.get_logger().info(f"stage ready: mode {self.mode}, Ts {self.sample_time} s, "
                                f"{'enabled' if self.enabled else 'disabled (call enable)'}")
 
     # ----------------------------------------------------------------- inputs
     def on_setpoint(self, msg: ContourSetpoint) -> None:
         with self.lock:
-            self.setpoints[msg.tick] = (msg.x, msg.y)
+            self.setpoints[msg.tick - self.origin_tick] = (msg.x, msg.y)
             if len(self.setpoints) > 20000:
                 for old in sorted(self.setpoints)[:10000]:
                     del self.setpoints[old]
@@ -167,6 +168,7 @@ class StageNode(Node):
                 self.set_fault(problem)
             self.command_wall_ns[axis] = now
             if self.mode == "realtime":
+                msg.tick -= self.origin_tick          # wire ticks are absolute: t_k / Ts
                 sent = self.published_wall_ns.get(msg.tick)
                 if sent is not None:
                     self.stats.latencies_ns.append(now - sent)
@@ -248,6 +250,7 @@ class StageNode(Node):
 
     # ----------------------------------------------------------------- outputs
     time_origin_ns = 0     # realtime: wall-clock time of tick 0 (a whole multiple of Ts)
+    origin_tick = 0        # time_origin_ns / Ts: the wire tick of local tick 0
 
     def set_stamp(self, time_msg, tick: int) -> None:
         """t_k = origin + k Ts into a builtin_interfaces/Time."""
@@ -257,12 +260,10 @@ class StageNode(Node):
     def publish_state(self) -> None:
         tick = self.tick
         if self.mode == "lockstep":
-            clock = Clock()
-            self.set_stamp(clock.clock, tick)
-            self.clock_pub.publish(clock)
-        msg = JointState()
+            self.set_stamp(self.clock_msg.clock, tick)
+            self.clock_pub.publish(self.clock_msg)
+        msg = self.state_msg                   # reused: publish() serialises it at once
         self.set_stamp(msg.header.stamp, tick)
-        msg.name = self.joint_names
         msg.position = [float(self.measured[a]) for a in AXES]
         msg.velocity = [float(self.velocity[a]) for a in AXES]
         msg.effort = [self.measured_force(a) for a in AXES]
@@ -347,71 +348,78 @@ class StageNode(Node):
         self.get_logger().info(f"starting at tick {self.tick}")
         if self.mode == "lockstep":
             self.publish_state()
-        else:
-            self.thread = threading.Thread(target=self.realtime_loop, name="stage-realtime",
-                                           daemon=True)
-            self.thread.start()
+            return
+        period = self.sample_ns
+        wall = time.time_ns()
+        origin = ((wall + topics.seconds_to_ns(self.params["start_delay"])) // period + 1) * period
+        self.time_origin_ns = origin
+        self.origin_tick = origin // period
+        self.mono_origin_ns = time.monotonic_ns() + (origin - wall)
+        self.rt_next = 0              # index of the next deadline to serve
 
     # ----------------------------------------------------------------- real time
-    def realtime_loop(self) -> None:
-        period = self.sample_ns
-        now = time.time_ns()
-        origin = ((now + topics.seconds_to_ns(self.params["start_delay"])) // period + 1) * period
-        self.time_origin_ns = origin
-        mono_origin = time.monotonic_ns() + (origin - time.time_ns())
-        self.stats.started_ns = mono_origin
-        self.publish_state()
-        k = 0
-        timeout_ns = topics.seconds_to_ns(self.params["command_timeout"])
-        while not self.stop_event.is_set():
-            k += 1
-            deadline = mono_origin + k * period
-            self.sleep_until(deadline)
-            lateness = time.monotonic_ns() - deadline
-            if lateness > period:
-                missed = lateness // period
-                self.stats.deadline_misses += int(missed)
-                k += int(missed)                       # skip, never catch up
-                deadline = mono_origin + k * period
-            with self.lock:
-                commands = {}
-                for a in AXES:
-                    cmd = self.newest.get(a)
-                    if cmd is None:
-                        self.stats.missing_commands += 1
-                        commands[a] = 0.0
-                        continue
-                    if cmd.tick != self.tick:
-                        if cmd.tick < self.tick:
-                            self.stats.late_commands += 1
-                    commands[a] = cmd.current
-                    age = time.monotonic_ns() - self.command_wall_ns.get(a, 0)
-                    if age > timeout_ns and self.fault is None:
-                        self.set_fault(f"command timeout on axis {a}: newest command is "
-                                       f"{age / 1e6:.1f} ms old")
-                while self.tick < k:
-                    self.step_plant(commands)
-                self.stats.ticks = self.tick
-                self.stats.finished_ns = time.monotonic_ns()
-                done = bool(self.params["max_ticks"]) and self.tick >= self.params["max_ticks"]
-            self.publish_state()
-            if done:
-                with self.lock:
-                    self.finish()
-                return
+    # The real-time ticks run in the thread that spins the node (no second thread, so no
+    # GIL hand-over between them): the spin loop sleeps in the executor until
+    # ``next_wakeup()`` and then calls ``service()``, which serves every deadline that has
+    # come. Deadlines are absolute (origin + k Ts): a late tick is counted, never caught up.
+    rt_next = None
+    mono_origin_ns = 0
 
-    @staticmethod
-    def sleep_until(deadline_ns: int) -> None:
-        remaining = deadline_ns - time.monotonic_ns()
-        if remaining > 300_000:
-            time.sleep((remaining - 200_000) / 1e9)
-        while time.monotonic_ns() < deadline_ns:
-            pass
+    def next_wakeup(self) -> float:
+        """Seconds until the next real-time deadline (0.05 when there is none)."""
+        if self.rt_next is None or self.finished:
+            return 0.05
+        wait = (self.mono_origin_ns + self.rt_next * self.sample_ns - time.monotonic_ns()) / 1e9
+        return min(0.05, max(0.0, wait))
+
+    def service(self) -> None:
+        """Serve the real-time deadline if it has come (call after every spin)."""
+        if self.rt_next is None or self.finished:
+            return
+        period = self.sample_ns
+        deadline = self.mono_origin_ns + self.rt_next * period
+        now = time.monotonic_ns()
+        if now < deadline:
+            return
+        if self.rt_next == 0:                     # tick 0: the initial state
+            self.rt_next = 1
+            self.publish_state()
+            return
+        lateness = now - deadline
+        k = self.rt_next
+        if lateness > period:
+            missed = lateness // period
+            self.stats.deadline_misses += int(missed)
+            k += int(missed)                      # skip, never catch up
+        self.rt_next = k + 1
+        timeout_ns = topics.seconds_to_ns(self.params["command_timeout"])
+        with self.lock:
+            commands = {}
+            for a in AXES:
+                cmd = self.newest.get(a)
+                if cmd is None:
+                    self.stats.missing_commands += 1
+                    commands[a] = 0.0
+                    continue
+                if cmd.tick < self.tick:          # the answer to the last tick is not here
+                    self.stats.late_commands += 1
+                commands[a] = cmd.current
+                age = now - self.command_wall_ns.get(a, now)
+                if age > timeout_ns and self.fault is None:
+                    self.set_fault(f"command timeout on axis {a}: newest command is "
+                                   f"{age / 1e6:.1f} ms old")
+            while self.tick < k:
+                self.step_plant(commands)
+            self.stats.ticks = self.tick
+            self.stats.finished_ns = time.monotonic_ns()
+            done = bool(self.params["max_ticks"]) and self.tick >= self.params["max_ticks"]
+        self.publish_state()
+        if done:
+            with self.lock:
+                self.finish()
 
     def stop(self) -> None:
-        self.stop_event.set()
-        if self.thread is not None:
-            self.thread.join(timeout=2.0)
+        self.rt_next = None
 
 
 def main(args=None) -> None:

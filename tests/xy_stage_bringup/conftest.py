@@ -1,0 +1,25 @@
+import pytest
+
+from xy_stage_bringup.presets import load_preset
+
+
+def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name="short"):
+    """The reference preset with a short, small contour (same physics and gains): the
+    speeds stay those of the 10 s reference contours (a few mm/s to 20 mm/s)."""
+    reference = load_preset("reference").path.read_text()
+    scale = duration / 10.0
+    text = reference.replace("    duration: 10.0 ", f"    duration: {duration} ").replace(
+        "    ramp_time: 0.5 ", f"    ramp_time: {ramp} ")
+    for key, size in (("star_side", 0.025), ("circle_radius", 0.025),
+                      ("four_leaf_radius", 0.0075), ("window_side", 0.05),
+                      ("window_corner_radius", 0.01)):
+        text = text.replace(f"    {key}: {size}\n", f"    {key}: {size * scale!r}\n")
+    assert text != reference
+    path = directory / f"{name}.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="session")
+def short_preset(tmp_path_factory):
+    return write_short_preset(tmp_path_factory.mktemp("preset"))
