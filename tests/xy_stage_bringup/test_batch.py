@@ -38,11 +38,13 @@ def test_runs_are_deterministic(short_preset):
 
 
 def test_trace_starts_on_the_trajectory_at_rest(short_preset):
-    result = run_case(load_preset(short_preset), "circle", "sgn")
+    preset = load_preset(short_preset)
+    result = run_case(preset, "circle", "sgn")
     first = result.trace[0]
-    assert first[COLUMN["x"]] == first[COLUMN["ref_x"]] == pytest.approx(0.025)
+    radius = preset.nodes["/planner"]["circle_radius"]
+    assert first[COLUMN["x"]] == first[COLUMN["ref_x"]] == pytest.approx(radius)
     assert first[COLUMN["vx"]] == 0.0 and first[COLUMN["vy"]] == 0.0
-    assert result.trace.shape[0] == 401 and result.metrics["samples"] == 400
+    assert result.trace.shape[0] == 301 and result.metrics["samples"] == 300   # 0.3 s
 
 
 @pytest.fixture(scope="module")

@@ -19,11 +19,13 @@ def test_presets_load_and_build_core_objects(name):
     assert preset.contour("window").name == "window"
 
 
-def test_every_parameter_is_written_out_in_the_reference_file():
+def test_every_core_parameter_is_written_out_in_the_reference_file():
     import yaml
+    from afsmc_controller.parameters import NODE_PARAMETERS
     document = yaml.safe_load(load_preset("reference").path.read_text())
+    node_only = {"sample_time", "window", "lead_ticks", *NODE_PARAMETERS}
     for node in ("/x/controller", "/y/controller", "/planner"):
-        assert set(document[node]["ros__parameters"]) >= set(NODE_SCHEMAS[node]) - {"sample_time"}
+        assert set(document[node]["ros__parameters"]) >= set(NODE_SCHEMAS[node]) - node_only
 
 
 @pytest.mark.parametrize("axis", ["x", "y"])

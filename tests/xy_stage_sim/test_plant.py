@@ -12,7 +12,8 @@ TS = 1e-3
 
 
 def make_plant(**changes) -> AxisPlant:
-    values = {name: spec["default"] for name, spec in AXIS_PARAMETERS.items()}
+    values = {name: spec["default"] for name, spec in AXIS_PARAMETERS.items()
+              if name in AxisPlant._fields}
     values.update(changes)
     return AxisPlant(**values)
 
