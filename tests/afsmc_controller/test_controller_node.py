@@ -1,0 +1,63 @@
+"""The axis controller node: gains as ROS parameters, NaN inputs never become commands."""
+import math
+import sys
+from pathlib import Path
+
+import pytest
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from afsmc_controller.controller_node import ControllerNode
+from stage_contract import topics
+from stage_contract.ros import COMMAND_QOS, SETPOINT_QOS, STATE_QOS
+from stage_interfaces.msg import AxisCommand, ContourSetpoint
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_harness import Harness  # noqa: E402
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def test_gains_can_be_set_at_run_time_within_range(harness):
+    node = harness.add(ControllerNode, {"axis": "x", "controller": "sgn"}, namespace="/x")
+    tester = harness.node("tester")
+    client = tester.create_client(SetParameters, "/x/controller/set_parameters")
+    request = SetParameters.Request(parameters=[Parameter("k1", value=25.0).to_parameter_msg()])
+    assert harness.call(client, request).results[0].successful
+    assert node.params.k1 == 25.0
+    bad = SetParameters.Request(parameters=[Parameter("k1", value=-1.0).to_parameter_msg()])
+    result = harness.call(client, bad).results[0]
+    assert not result.successful and node.params.k1 == 25.0
+    fixed = SetParameters.Request(parameters=[Parameter("length_unit", value=1.0).to_parameter_msg()])
+    result = harness.call(client, fixed).results[0]
+    assert not result.successful and "read-only" in result.reason
+    assert node.params.length_unit == 1e-3
+
+
+def test_nan_state_is_answered_with_zero_current(harness):
+    harness.add(ControllerNode, {"axis": "y", "controller": "sgn", "theta_g_initial": 320.0,
+                                 "theta_g_floor": 32.0}, namespace="/y")
+    tester = harness.node("tester")
+    commands = []
+    tester.create_subscription(AxisCommand, "/y/command", commands.append, COMMAND_QOS)
+    setpoints = tester.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
+    states = tester.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    assert harness.spin_until(lambda: states.get_subscription_count() > 0)
+    for tick in range(2):
+        sp = ContourSetpoint(tick=tick, y=0.001)
+        sp.header.stamp.nanosec = tick * 1_000_000
+        setpoints.publish(sp)
+    harness.spin_until(lambda: False, timeout=0.3)
+    for tick, y in ((0, math.nan), (1, 0.0)):
+        msg = JointState(name=["x", "y"], position=[0.0, y], velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        msg.header.stamp.nanosec = tick * 1_000_000
+        states.publish(msg)
+        assert harness.spin_until(lambda: len(commands) == tick + 1)
+    assert commands[0].current == 0.0 and commands[0].tick == 0
+    assert commands[1].current > 0.0 and commands[1].tick == 1     # lagging: push forward

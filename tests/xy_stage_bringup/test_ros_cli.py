@@ -1,0 +1,81 @@
+"""The graph as the ros2 CLI sees it, through the same rclpy graph calls it makes:
+`ros2 node list`, `ros2 topic list -t`, `ros2 topic info -v`, `ros2 param list`."""
+import sys
+from pathlib import Path
+
+import pytest
+from rcl_interfaces.srv import DescribeParameters, ListParameters
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from afsmc_controller.controller_node import ControllerNode
+from contour_planner.planner_node import PlannerNode
+from xy_stage_bringup.bag import recorded_topics
+from xy_stage_bringup.recorder import RecorderNode
+from xy_stage_sim.stage_node import StageNode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_harness import Harness  # noqa: E402
+
+TYPES = {
+    "/clock": "rosgraph_msgs/msg/Clock", "/joint_states": "sensor_msgs/msg/JointState",
+    "/setpoint": "stage_interfaces/msg/ContourSetpoint",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/x/command": "stage_interfaces/msg/AxisCommand", "/y/command": "stage_interfaces/msg/AxisCommand",
+    "/x/controller_state": "stage_interfaces/msg/ControllerState",
+    "/y/controller_state": "stage_interfaces/msg/ControllerState",
+}
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    h = Harness()
+    h.add(StageNode)
+    h.add(PlannerNode)
+    h.add(ControllerNode, {"axis": "x"}, namespace="/x")
+    h.add(ControllerNode, {"axis": "y"}, namespace="/y")
+    h.add(RecorderNode, bag_path=tmp_path_factory.mktemp("bag") / "bag")
+    observer = h.node("observer")
+    yield h, observer
+    h.close()
+
+
+def test_node_list(graph):
+    h, observer = graph
+    expected = {("stage", "/"), ("planner", "/"), ("controller", "/x"), ("controller", "/y"),
+                ("recorder", "/")}
+    assert h.spin_until(lambda: expected <= set(observer.get_node_names_and_namespaces()))
+
+
+def test_topic_list_with_types(graph):
+    h, observer = graph
+    def listed():
+        return dict((n, t) for n, t in observer.get_topic_names_and_types())
+    assert h.spin_until(lambda: set(TYPES) <= set(listed()))
+    topics = listed()
+    for name, type_name in TYPES.items():
+        assert topics[name] == [type_name], name
+    assert {t for t, _ in recorded_topics()} == set(TYPES)
+
+
+def test_topic_info_verbose(graph):
+    h, observer = graph
+    assert h.spin_until(lambda: len(observer.get_subscriptions_info_by_topic("/x/command")) >= 2)
+    (publisher,) = observer.get_publishers_info_by_topic("/x/command")
+    assert publisher.node_name == "controller" and publisher.node_namespace == "/x"
+    assert publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    subscribers = {i.node_name for i in observer.get_subscriptions_info_by_topic("/x/command")}
+    assert subscribers == {"stage", "recorder"}
+    (setpoints,) = observer.get_publishers_info_by_topic("/setpoint")
+    assert setpoints.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert str(setpoints.topic_type_hash).startswith("RIHS01_")
+
+
+def test_param_list_and_describe(graph):
+    h, observer = graph
+    listing = observer.create_client(ListParameters, "/x/controller/list_parameters")
+    names = h.call(listing, ListParameters.Request()).result.names
+    for name in ("controller", "k1", "r1", "r2", "r3", "eta", "length_unit", "use_sim_time"):
+        assert name in names
+    describe = observer.create_client(DescribeParameters, "/stage/describe_parameters")
+    (d,) = h.call(describe, DescribeParameters.Request(names=["y.static_friction"])).descriptors
+    assert "static" in d.description and d.floating_point_range[0].to_value == 1e4

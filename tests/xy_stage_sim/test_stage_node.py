@@ -1,0 +1,125 @@
+"""The stage node against the drive contract: enable, faults with reasons, reset, timeouts."""
+import math
+import sys
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from stage_contract import topics
+from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS
+from stage_interfaces.msg import AxisCommand
+from xy_stage_sim.stage_node import StageNode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_harness import Harness  # noqa: E402
+
+
+class FakeControllers:
+    """Answers every tick of the stage with a current chosen by the test."""
+
+    def __init__(self, harness, current=lambda axis, tick: 0.0):
+        self.node = harness.node("fake_controllers")
+        self.current = current
+        self.answer = True
+        self.states: list[JointState] = []
+        self.diagnostics: list[DiagnosticStatus] = []
+        self.pubs = {a: self.node.create_publisher(AxisCommand, topics.command_topic(a),
+                                                   COMMAND_QOS) for a in topics.AXES}
+        self.node.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                      lambda m: self.diagnostics.extend(m.status), DIAGNOSTICS_QOS)
+        self.enable = self.node.create_client(SetBool, topics.ENABLE_SERVICE)
+        self.reset = self.node.create_client(Trigger, topics.RESET_SERVICE)
+
+    def on_state(self, msg):
+        self.states.append(msg)
+        if not self.answer:
+            return
+        tick = topics.tick_of(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, 10**6)
+        for a in topics.AXES:
+            self.pubs[a].publish(AxisCommand(tick=tick, current=float(self.current(a, tick))))
+
+    def faults(self):
+        return [d.message for d in self.diagnostics if d.level == DiagnosticStatus.ERROR]
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def start(harness, current, **overrides):
+    params = {"expected_subscribers": 1, "command_timeout": 0.5, **overrides}
+    stage = harness.add(StageNode, params)
+    fake = FakeControllers(harness, current)
+    return stage, fake
+
+
+def test_no_motion_until_enabled(harness):
+    stage, fake = start(harness, lambda a, k: 2.0)
+    assert not harness.spin_until(lambda: fake.states, timeout=0.5)      # disabled: no ticks
+    assert harness.call(fake.enable, SetBool.Request(data=True)).success
+    assert harness.spin_until(lambda: len(fake.states) > 200)
+    assert fake.states[-1].position[0] > 0.0 and fake.states[-1].effort[0] == pytest.approx(1.92)
+    assert harness.call(fake.enable, SetBool.Request(data=False)).success
+    assert harness.spin_until(lambda: stage.states["x"][1] == 0.0, timeout=5.0)   # stops
+    count = len(fake.states)
+    harness.spin_until(lambda: len(fake.states) > count + 50)
+    assert list(fake.states[-1].effort) == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("bad,reason", [(math.nan, "non-finite command on axis x"),
+                                        (math.inf, "non-finite command on axis x"),
+                                        (50.0, "command out of range on axis x")])
+def test_invalid_command_faults_with_the_reason(harness, bad, reason):
+    stage, fake = start(harness, lambda a, k: bad if (a == "x" and k == 100) else 1.0,
+                        auto_enable=True)
+    assert harness.spin_until(lambda: fake.faults())
+    assert reason in fake.faults()[0]
+    assert harness.spin_until(lambda: len(fake.states) > 150)
+    assert list(fake.states[-1].effort) == [0.0, 0.0]                         # zero current in fault
+    assert harness.call(fake.reset, Trigger.Request()).success
+    assert stage.fault is None
+    harness.spin_until(lambda: fake.states[-1].effort[0] != 0.0)
+    assert fake.states[-1].effort[0] == pytest.approx(0.96)
+
+
+def test_travel_limit_faults_and_reset_is_refused_outside(harness):
+    stage, fake = start(harness, lambda a, k: 3.0 if a == "x" else 0.0, auto_enable=True,
+                        **{"x.travel_max": 0.0005})
+    assert harness.spin_until(lambda: fake.faults())
+    assert "travel limit on axis x" in fake.faults()[0]
+    harness.spin_until(lambda: stage.states["x"][1] == 0.0)
+    response = harness.call(fake.reset, Trigger.Request())
+    assert not response.success and "travel limit" in response.message
+
+
+def test_command_timeout_in_lockstep(harness):
+    stage, fake = start(harness, lambda a, k: 0.5, auto_enable=True)
+    assert harness.spin_until(lambda: len(fake.states) > 50)
+    fake.answer = False
+    assert harness.spin_until(lambda: fake.faults(), timeout=5.0)
+    assert "command timeout: no answer to tick" in fake.faults()[0]
+
+
+def test_stage_parameters_are_declared_with_ranges(harness):
+    stage = harness.add(StageNode, {"expected_subscribers": 1})
+    described = stage.describe_parameters(["x.mass", "mode", "substeps"])
+    assert described[0].floating_point_range[0].from_value == pytest.approx(1e-6)
+    assert described[0].read_only and "moving mass" in described[0].description
+    assert "lockstep" in described[1].description
+    assert described[2].integer_range[0].to_value == 1000
+
+
+def test_out_of_range_parameter_file_is_refused():
+    h = Harness()
+    try:
+        with pytest.raises(Exception, match="x.mass"):
+            h.add(StageNode, {"x.mass": -1.0})
+    finally:
+        h.close()
