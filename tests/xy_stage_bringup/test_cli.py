@@ -37,3 +37,18 @@ def test_bad_preset_is_reported_without_a_traceback(tmp_path, capsys):
     assert err.startswith("xystage: error:") and "'k1' must be in" in err and str(bad) in err
     assert main(["batch", "--preset", "nonsense"]) == 2
     assert "available presets" in capsys.readouterr().err
+
+
+def test_run_rejects_bad_input_before_starting_ros(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/stage:\n  ros__parameters:\n    x:\n      mass: 0\n")
+    assert main(["run", "--preset", str(bad), "--out", str(tmp_path / "r1")]) == 2
+    assert "'x.mass' must be in" in capsys.readouterr().err
+    assert not (tmp_path / "r1").exists()                  # nothing half-written
+    with pytest.raises(SystemExit):
+        main(["run", "--contour", "hexagon"])
+    existing = tmp_path / "taken"
+    existing.mkdir()
+    assert main(["run", "--out", str(existing), "--rerun", "none"]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert list(existing.iterdir()) == []
