@@ -41,7 +41,7 @@ def test_bad_preset_is_reported_without_a_traceback(tmp_path, capsys):
 
 def test_run_rejects_bad_input_before_starting_ros(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("/stage:\n  ros__parameters:\n    x:\n      mass: 0\n")
+    bad.write_text("/stage:\n  ros__parameters:\n    x:\n      mass: 0.0\n")
     assert main(["run", "--preset", str(bad), "--out", str(tmp_path / "r1")]) == 2
     assert "'x.mass' must be in" in capsys.readouterr().err
     assert not (tmp_path / "r1").exists()                  # nothing half-written
