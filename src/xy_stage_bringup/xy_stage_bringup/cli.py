@@ -3,6 +3,9 @@
     xystage batch --preset reference [--contours star,circle] [--controllers afsmc,sgn] [--json FILE]
     xystage run --preset reference --contour star --controller afsmc [--mode lockstep|realtime]
                 [--out DIR] [--processes] [--rerun file|none|spawn|URL] [--domain-id N]
+    xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator
+    xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
+    xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
     xystage presets
 """
 from __future__ import annotations
@@ -96,7 +99,8 @@ def cmd_run(args) -> int:
         summary = run_graph(RunOptions(preset=preset, contour=args.contour,
                                        controller=args.controller, out=out, mode=args.mode,
                                        processes=args.processes, rerun=rerun,
-                                       timeout=args.timeout))
+                                       timeout=args.timeout, drive=args.drive,
+                                       drive_id=args.drive_id or ""))
     except RunError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
@@ -120,6 +124,42 @@ def format_summary(s: dict) -> str:
     if s.get("bag_error"):
         lines.append(f"bag problem: {s['bag_error']}")
     return "\n".join(lines)
+
+
+def cmd_drive_emulator(args) -> int:
+    import signal
+
+    from xy_stage_bringup.presets import load_preset
+    from xy_stage_sim.drive_emulator import DriveEmulator
+
+    preset = load_preset(args.preset)
+    values = dict(preset.nodes["/stage"])
+    if args.contour:
+        start = preset.contour(args.contour).start
+        values["x.initial_position"], values["y.initial_position"] = map(float, start)
+    emulator = DriveEmulator(values, args.port, args.host, args.drive_id, args.command_timeout)
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    print(f"drive emulator {args.drive_id!r} on udp://{emulator.address[0]}:{emulator.address[1]}"
+          f" ({preset.name} plant, 1 kHz, command timeout {args.command_timeout * 1e3:.0f} ms)",
+          file=sys.stderr, flush=True)
+    try:
+        stats = emulator.run(args.duration, stop=lambda: bool(stopping))
+    finally:
+        emulator.close()
+    print(json.dumps(stats, indent=2))
+    return 0
+
+
+def cmd_conformance(args) -> int:
+    from xy_stage_bringup.conformance import format_report, run_conformance
+    from xy_stage_bringup.ros_env import isolate
+
+    isolate(args.domain_id)
+    results = run_conformance(args.drive, drive_id=args.drive_id, preset=args.preset)
+    print(format_report(results))
+    return 0 if all(r.passed for r in results) else 1
 
 
 def cmd_presets(args) -> int:
@@ -163,7 +203,31 @@ def build_parser() -> argparse.ArgumentParser:
                      choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
                      help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine only)")
     run.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit [s]")
+    run.add_argument("--drive", default="sim",
+                     help="sim (the simulated stage, default) or udp://HOST:PORT: the drive "
+                          "bridge to a networked drive (needs --mode realtime and --drive-id)")
+    run.add_argument("--drive-id", help="the drive_id the bridge expects the drive to report")
     run.set_defaults(func=cmd_run)
+
+    emu = sub.add_parser("drive-emulator", help="a networked servo drive (no ROS) on UDP")
+    emu.add_argument("--port", type=int, required=True)
+    emu.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
+    emu.add_argument("--preset", default="reference", help="the plant of this preset's /stage")
+    emu.add_argument("--contour", default="star",
+                     help="start the axes at this contour's start point (default star)")
+    emu.add_argument("--drive-id", default="xy-emulator")
+    emu.add_argument("--command-timeout", type=float, default=0.2,
+                     help="disable itself after this long without a valid command [s]")
+    emu.add_argument("--duration", type=float, default=None, help="stop after this long [s]")
+    emu.set_defaults(func=cmd_drive_emulator)
+
+    conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
+    conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")
+    conf.add_argument("--drive-id", default="xy-emulator",
+                      help="the drive_id a udp drive must report")
+    conf.add_argument("--preset", default="reference")
+    conf.add_argument("--domain-id", type=int, default=None)
+    conf.set_defaults(func=cmd_conformance)
 
     presets = sub.add_parser("presets", help="list the presets and their files")
     presets.set_defaults(func=cmd_presets)

@@ -30,12 +30,13 @@ from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args)
-    "/stage": ("xy_stage_sim.stage_node", []),
+    "/stage": ("xy_stage_sim.stage_node", []),     # or the drive bridge (BRIDGE_MODULE)
     "/planner": ("contour_planner.planner_node", []),
     "/x/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/x"]),
     "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
 }
 REALTIME_LEAD_TICKS = 200
+BRIDGE_MODULE = "xy_stage_sim.drive_bridge_node"
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 
 
@@ -54,6 +55,8 @@ class RunOptions:
     rerun: str | None = "file"       # "file" (out/recording.rrd), "spawn", a gRPC url, None
     timeout: float = 600.0           # wall-clock limit of the whole run [s]
     progress: bool = True
+    drive: str = "sim"               # "sim" (the stage node) or udp://HOST:PORT (the bridge)
+    drive_id: str = ""               # with a udp drive: the drive_id the bridge must see
 
 
 def resolved_parameters(opts: RunOptions) -> dict:
@@ -69,6 +72,19 @@ def resolved_parameters(opts: RunOptions) -> dict:
     nodes["/planner"].update(contour=opts.contour, lead_ticks=lead)
     for axis in topics.AXES:
         nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
+    if opts.drive != "sim":
+        # the bridge takes the stage's place (node /stage): the drive contract, not the plant
+        if opts.mode != "realtime":
+            raise RunError("a networked drive runs on its own clock: use --mode realtime")
+        if not opts.drive_id:
+            raise RunError("a networked drive needs --drive-id: the bridge refuses to command "
+                           "a drive it cannot identify")
+        nodes["/stage"] = {"sample_time": stage["sample_time"],
+                           "joint_names": stage["joint_names"], "max_ticks": stage["max_ticks"],
+                           "auto_enable": False, "diagnostics_period": stage["diagnostics_period"],
+                           "drive_address": opts.drive, "expected_drive_id": opts.drive_id,
+                           "current_limit": min(stage["x.current_limit"], stage["y.current_limit"]),
+                           "force_constant": stage["x.force_constant"]}
     return nodes
 
 
@@ -121,8 +137,12 @@ class Graph:
         else:
             from afsmc_controller.controller_node import ControllerNode
             from contour_planner.planner_node import PlannerNode
-            from xy_stage_sim.stage_node import StageNode
-            self.stage = StageNode()
+            if opts.drive == "sim":
+                from xy_stage_sim.stage_node import StageNode
+                self.stage = StageNode()
+            else:
+                from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+                self.stage = DriveBridgeNode()
             self.nodes += [self.stage, PlannerNode(),
                            ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
         self.recorder = RecorderNode(bag_path, sink)
@@ -136,6 +156,8 @@ class Graph:
 
     def start_processes(self, params_file: Path) -> None:
         for name, (module, extra) in NODE_MODULES.items():
+            if name == "/stage" and self.opts.drive != "sim":
+                module = BRIDGE_MODULE
             command = [sys.executable, "-m", module, *self.context_args, *extra]
             self.children[name] = subprocess.Popen(command, env=os.environ.copy())
 
@@ -182,20 +204,30 @@ class Graph:
             dead = self.dead_children()
             if dead:
                 raise RunError("a node died during start-up: " + "; ".join(dead))
-            missing = [t for t, n in self.recorder.publisher_counts().items() if n == 0]
+            missing = [t for t, n in self.recorder.publisher_counts().items()
+                       if n == 0 and not (t == topics.CLOCK and self.opts.drive != "sim")]
             if not missing and self.enable_client.service_is_ready():
                 return
         raise RunError(f"the graph did not connect within {timeout:.0f} s; no publisher on: "
                        + ", ".join(missing or ["(enable service)"]))
 
-    def enable(self) -> None:
+    def enable(self, timeout: float = 10.0) -> None:
+        """Servo on. A bridge refuses until its drive has identified itself: ask again."""
         from std_srvs.srv import SetBool
-        future = self.enable_client.call_async(SetBool.Request(data=True))
-        deadline = time.monotonic() + 10.0
-        while not future.done() and time.monotonic() < deadline:
-            self.spin(0.05)
-        if not future.done() or not future.result().success:
-            raise RunError("the stage did not accept the enable request")
+        deadline = time.monotonic() + timeout
+        answer = None
+        while time.monotonic() < deadline:
+            future = self.enable_client.call_async(SetBool.Request(data=True))
+            while not future.done() and time.monotonic() < deadline:
+                self.spin(0.05)
+            answer = future.result() if future.done() else None
+            if answer is not None and answer.success:
+                return
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                self.spin(0.05)
+        raise RunError("the drive did not accept the enable request"
+                       + (f": {answer.message}" if answer is not None else ""))
 
     def shutdown(self) -> None:
         import rclpy
@@ -234,8 +266,8 @@ def run_graph(opts: RunOptions) -> dict:
     out = Path(opts.out)
     if out.exists():
         raise RunError(f"{out} exists already; choose a new --out (runs are never overwritten)")
-    out.mkdir(parents=True)
     nodes = resolved_parameters(opts)
+    out.mkdir(parents=True)
     params_file = out / "params.yaml"
     write_parameter_file(params_file, nodes)
     sink = None
@@ -296,7 +328,8 @@ def run_graph(opts: RunOptions) -> dict:
             if (graph.stage is not None and opts.mode == "realtime") else None
         if realtime is None and opts.mode == "realtime":
             realtime = {k: _number(v) for k, v in graph.stage_status.items()
-                        if k.startswith(("tick_rate", "deadline", "late", "missing", "latency"))}
+                        if k.startswith(("ticks", "tick_rate", "deadline", "late", "missing",
+                                         "latency", "lost", "bad_packets", "stale"))}
         fault = graph.fault
         counts = dict(graph.recorder.counts)
     except RunError as exc:

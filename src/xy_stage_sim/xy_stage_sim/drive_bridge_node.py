@@ -1,0 +1,341 @@
+"""Drive bridge node: the drive contract on the ROS side, the UDP drive protocol on the other.
+
+It replaces the stage node one for one (same topics, services and diagnostics), so the
+planner, the controllers and the recorder run unchanged against a networked drive. It
+refuses to start unless ``expected_drive_id`` names the drive it expects, never sends an
+enable until ``/stage/enable`` is called, checks every state packet (CRC, sequence, drive
+id) and every command (finite, within the current limit), and stops forwarding motion when
+the drive goes silent or the controllers stop: the drive then disables itself.
+"""
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from stage_contract import topics
+from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS, declare_schema
+from stage_interfaces.msg import AxisCommand
+from xy_stage_sim import drive_protocol as proto
+from xy_stage_sim.parameters import STAGE_PARAMETERS
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+BRIDGE_PARAMETERS = {
+    **{k: STAGE_PARAMETERS[k] for k in ("sample_time", "joint_names", "max_ticks", "auto_enable",
+                                        "diagnostics_period")},
+    "drive_address": dict(default="udp://127.0.0.1:47800",
+                          description="the drive, udp://HOST:PORT"),
+    "expected_drive_id": dict(default="", description="the drive_id the drive must report; "
+                                                      "the bridge refuses to start without it"),
+    "state_timeout": dict(default=0.2, range=(1e-3, 10.0),
+                          description="no state packet for this long faults the bridge [s]"),
+    "command_timeout": dict(default=0.2, range=(1e-3, 10.0),
+                            description="no controller command for this long stops motion [s]"),
+    "current_limit": dict(default=10.0, range=(1e-6, 1e4),
+                          description="|i_q*| above this is refused as a fault [A]"),
+    "force_constant": dict(default=0.96, range=(1e-6, 1e4),
+                           description="Kt [N/A] of the drive, for the effort field [N]"),
+}
+
+
+class BridgeStats:
+    def __init__(self):
+        self.states = 0
+        self.bad_packets = 0          # CRC or format errors
+        self.stale_states = 0         # repeated or older sequence numbers
+        self.lost_states = 0          # gaps in the state sequence
+        self.commands_sent = 0
+        self.drive_misses = 0
+        self.misses_at_start = None
+        self.latencies_ns: list[int] = []      # state packet in -> its command out (ROS side)
+        self.round_trips_us: list[int] = []    # the drive's: state sent -> its answer received
+        self.started_ns = 0
+        self.last_ns = 0
+
+    def summary(self, sample_time: float) -> dict:
+        """Counted from the enable on: the drive's ticks, misses and round trips."""
+        rtt = np.array(self.round_trips_us, dtype=float)
+        lat = np.array(self.latencies_ns, dtype=float) / 1e3
+        wall = max(self.last_ns - self.started_ns, 1) / 1e9
+        misses = self.drive_misses - (self.misses_at_start or 0)
+        return {"ticks": self.states, "tick_rate_hz": self.states / wall if self.states else 0.0,
+                "nominal_rate_hz": 1.0 / sample_time,
+                "deadline_misses": misses,
+                "deadline_miss_rate": misses / max(self.states, 1),
+                "late_commands": 0,
+                "missing_commands": max(self.states - self.commands_sent, 0),
+                "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
+                "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
+                "stale_packets": self.stale_states,
+                "latency_p50_us": float(np.percentile(lat, 50)) if lat.size else None,
+                "latency_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
+                "latency_max_us": float(lat.max()) if lat.size else None,
+                "drive_round_trip_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
+                "drive_round_trip_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None}
+
+
+class DriveBridgeNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(topics.STAGE_NODE, **kwargs)
+        self.params = p = declare_schema(self, BRIDGE_PARAMETERS)
+        if not p["expected_drive_id"]:
+            raise ValueError("refusing to start: expected_drive_id does not name the drive "
+                             "this bridge may command")
+        self.sample_time = p["sample_time"]
+        self.sample_ns = topics.seconds_to_ns(self.sample_time)
+        self.host, self.port = proto.parse_address(p["drive_address"])
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect((self.host, self.port))
+        self.sock.setblocking(False)
+        self.lock = threading.Lock()
+        self.enabled = p["auto_enable"]
+        self.bridge_fault: str | None = None
+        self.drive: dict = {}
+        self.drive_verified = False
+        self.sequence = 0
+        self.state_sequence = 0
+        self.origin_ns: int | None = None
+        self.first_tick: int | None = None
+        self.drive_tick = 0
+        self.newest: dict[str, AxisCommand] = {}
+        self.received_ns: dict[int, int] = {}
+        self.last_command_ns = time.monotonic_ns()
+        self.last_state_ns = time.monotonic_ns()
+        self.reset_pending = 0
+        self.finished = False
+        self.stats = BridgeStats()
+        self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
+        self.state_msg = JointState(name=list(p["joint_names"]))
+        self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        for a in topics.AXES:
+            self.create_subscription(AxisCommand, topics.command_topic(a),
+                                     lambda m, a=a: self.on_command(a, m), COMMAND_QOS)
+        self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
+        self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
+        self.create_timer(0.01, self.on_watchdog)
+        self.running = True
+        self.get_logger().info(f"bridge to {p['drive_address']} (expecting drive "
+                               f"{p['expected_drive_id']!r}), disabled until enable")
+
+    # ------------------------------------------------------------------ status
+    @property
+    def fault(self) -> str:
+        if self.bridge_fault:
+            return self.bridge_fault
+        if self.drive.get("flags", 0) & proto.FAULT:
+            return f"drive fault {proto.FaultCode(self.drive['fault']).name}"
+        return ""
+
+    @property
+    def tick(self) -> int:
+        return self.stats.states
+
+    def set_fault(self, reason: str) -> None:
+        if self.bridge_fault is None:
+            self.bridge_fault = reason
+            self.get_logger().error(f"FAULT: {reason}; motion stopped until reset")
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ network side
+    def send(self, current=(0.0, 0.0), tick: int | None = None) -> None:
+        active = self.enabled and not self.bridge_fault and self.drive_verified and not self.finished
+        flags = (proto.ENABLE if active else 0) | (proto.RESET if self.reset_pending else 0)
+        if self.reset_pending:
+            self.reset_pending -= 1
+        self.sequence += 1
+        packet = proto.build_command(self.sequence, self.drive_tick if tick is None else tick,
+                                     flags, current if active else (0.0, 0.0))
+        try:
+            self.sock.send(packet)
+        except OSError:
+            pass
+
+    # The socket is served from the spinning thread (no receive thread, so no GIL hand-over
+    # on the 1 kHz path): the spin loop waits at most ``next_wakeup()`` in the executor and
+    # then calls ``service()``, which handles every datagram that has arrived.
+    POLL_S = 0.0002
+
+    def next_wakeup(self) -> float:
+        return self.POLL_S if self.running else 0.05
+
+    def service(self, budget: int = 20) -> None:
+        """Handle the datagrams that have arrived (at most ``budget``: the executor must
+        get its turn even if the drive floods us)."""
+        for _ in range(budget):
+            if not self.running:
+                return
+            try:
+                data = self.sock.recv(2048)
+            except BlockingIOError:
+                return
+            except OSError:             # nobody listening yet (ICMP refused): keep trying
+                return
+            self.on_state_packet(data)
+
+    def on_state_packet(self, data: bytes) -> None:
+        now = time.monotonic_ns()
+        try:
+            state = proto.parse_state(data)
+        except proto.ProtocolError:
+            self.stats.bad_packets += 1
+            return
+        with self.lock:
+            if state.sequence <= self.state_sequence:
+                self.stats.stale_states += 1
+                return
+            if self.state_sequence and state.sequence > self.state_sequence + 1:
+                self.stats.lost_states += state.sequence - self.state_sequence - 1
+            self.state_sequence = state.sequence
+            self.last_state_ns = now
+            if state.drive_id != self.params["expected_drive_id"]:
+                self.set_fault(f"wrong drive: it reports {state.drive_id!r}, expected "
+                               f"{self.params['expected_drive_id']!r}")
+                return
+            self.drive_verified = True
+            counting = self.enabled and not self.finished
+            if counting and state.command_sequence != self.drive.get("command_sequence") \
+                    and state.round_trip_us:
+                self.stats.round_trips_us.append(state.round_trip_us)
+            self.drive = dict(flags=state.flags, fault=state.fault,
+                              command_sequence=state.command_sequence,
+                              round_trip_us=state.round_trip_us,
+                              deadline_misses=state.deadline_misses, rejected=state.rejected)
+            self.stats.drive_misses = state.deadline_misses
+            if self.origin_ns is None:
+                wall = time.time_ns()
+                self.origin_ns = (wall // self.sample_ns - state.tick) * self.sample_ns
+            self.drive_tick = state.tick
+            self.received_ns[state.tick] = now
+            self.received_ns.pop(state.tick - 1000, None)
+            if counting:
+                if self.first_tick is None:
+                    self.first_tick = state.tick
+                    self.stats.started_ns = now
+                    self.stats.misses_at_start = state.deadline_misses
+                self.stats.states += 1
+                self.stats.last_ns = now
+            max_ticks = self.params["max_ticks"]
+            just_finished = False
+            if max_ticks and self.first_tick is not None and not self.finished \
+                    and state.tick - self.first_tick >= max_ticks:
+                self.finished = just_finished = True
+            msg = self.state_msg
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+                self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
+            msg.position = list(state.position)
+            msg.velocity = list(state.velocity)
+            msg.effort = [self.params["force_constant"] * c for c in state.current]
+        self.state_pub.publish(msg)
+        if state.tick % self.diag_every == 0 or just_finished:
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ ROS side
+    def on_command(self, axis: str, msg: AxisCommand) -> None:
+        if not (math.isfinite(msg.current) and abs(msg.current) <= self.params["current_limit"]):
+            with self.lock:
+                self.set_fault(f"invalid command on axis {axis}: {msg.current} A")
+                self.send()
+            return
+        with self.lock:
+            self.newest[axis] = msg
+            self.last_command_ns = time.monotonic_ns()
+            if self.origin_ns is None or len(self.newest) < len(topics.AXES):
+                return
+            wire_origin = self.origin_ns // self.sample_ns
+            ticks = {a: self.newest[a].tick - wire_origin for a in topics.AXES}
+            if ticks["x"] != ticks["y"]:
+                return                       # wait until both axes answered the same tick
+            self.send((self.newest["x"].current, self.newest["y"].current), ticks["x"])
+            received = self.received_ns.pop(ticks["x"], None)
+            if self.enabled and not self.finished and received is not None:
+                self.stats.commands_sent += 1
+                self.stats.latencies_ns.append(time.monotonic_ns() - received)
+
+    def on_enable(self, request, response):
+        with self.lock:
+            if request.data and not self.drive_verified:
+                response.success = False
+                response.message = "refused: the drive has not identified itself yet"
+            elif request.data and self.bridge_fault:
+                response.success = False
+                response.message = f"refused: fault ({self.bridge_fault}); reset first"
+            else:
+                self.enabled = bool(request.data)
+                response.success = True
+                response.message = "enabled" if self.enabled else "disabled: zero current"
+            self.send()
+        return response
+
+    def on_reset(self, request, response):
+        with self.lock:
+            previous = self.fault
+            self.bridge_fault = None
+            self.reset_pending = 3
+            self.last_command_ns = time.monotonic_ns()
+            self.send()
+            response.success = True
+            response.message = f"reset sent (was: {previous or 'no fault'})"
+        return response
+
+    def on_watchdog(self) -> None:
+        now = time.monotonic_ns()
+        if now - self.last_state_ns > 100_000_000:
+            self.publish_diagnostics()          # no states to carry them: still report
+        with self.lock:
+            silent = (now - self.last_state_ns) / 1e9
+            if self.drive_verified and silent > self.params["state_timeout"]:
+                self.set_fault(f"drive silent for {silent * 1e3:.0f} ms")
+            idle = (now - self.last_command_ns) / 1e9
+            if idle > self.params["command_timeout"] or not self.enabled or self.origin_ns is None:
+                # keep the link alive with zero current; the drive gets no enable from us
+                if self.enabled and idle > self.params["command_timeout"] and not self.finished:
+                    self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
+                self.send()
+
+    def publish_diagnostics(self) -> None:
+        fault = self.fault
+        if fault:
+            level, message = ERROR, f"fault: {fault}"
+        elif not self.enabled:
+            level, message = WARN, "disabled"
+        else:
+            level, message = OK, "finished" if self.finished else "running"
+        values = {"tick": self.tick, "mode": "realtime", "enabled": self.enabled, "fault": fault,
+                  "finished": self.finished, "drive_id": self.params["expected_drive_id"],
+                  "drive_verified": self.drive_verified, **self.drive}
+        values.update({k: v for k, v in self.stats.summary(self.sample_time).items()
+                       if v is not None})
+        msg = DiagnosticArray()
+        if self.origin_ns is not None:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+                self.origin_ns + self.drive_tick * self.sample_ns, 1_000_000_000)
+        msg.status = [DiagnosticStatus(level=level, name="xy_stage_sim: drive bridge",
+                                       message=message, hardware_id="xy_stage_sim",
+                                       values=[KeyValue(key=k, value=str(v))
+                                               for k, v in values.items()])]
+        self.diag_pub.publish(msg)
+
+    def stop(self) -> None:
+        with self.lock:
+            self.enabled = False
+            self.send()
+        self.running = False
+        self.sock.close()
+
+
+def main(args=None) -> None:
+    from stage_contract.ros import spin_node
+    spin_node(DriveBridgeNode, args)
+
+
+if __name__ == "__main__":
+    main()
