@@ -151,7 +151,7 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
                 Parameter("sample_time", value=sample_time)])
         executor.add_node(drive_node)
         t = Tester(context, executor, drive_node, sample_time)
-        _run_checks(t, results, sample_time, values)
+        _run_checks(t, results, sample_time, simulated=drive == "sim")
     except Exception as exc:   # a drive that cannot even start fails the suite, with why
         results.append(CheckResult("drive node starts", False, f"{type(exc).__name__}: {exc}"))
     finally:
@@ -164,15 +164,15 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
     return results
 
 
-def _run_checks(t: Tester, results: list, sample_time: float, values: dict) -> None:
+def _run_checks(t: Tester, results: list, sample_time: float, simulated: bool) -> None:
     ERROR = 2
     # the simulated stage starts ticking once enabled; a networked drive ticks on its own
     t.current = 0.0
-    if not hasattr(t.drive_node, "next_wakeup"):
+    if not simulated:
         t.spin_for(1.0)
     # 2. disabled: no motion (checked first, before anything was enabled)
     started = time.monotonic()
-    if hasattr(t.drive_node, "next_wakeup"):
+    if simulated:
         t.drive_node.start()          # tick without enabling: what a powered, disabled drive does
     t.current = 1.0
     t.spin_for(0.5)

@@ -71,7 +71,13 @@ class DriveEmulator:
         except proto.ProtocolError:
             self.rejected += 1
             return
-        if cmd.sequence <= self.command_sequence:
+        if sender != self.host_address:
+            # a new host: a new session, numbered afresh, and the drive starts disabled
+            if self.enabled:
+                self.events.append((self.tick * self.sample_time, f"new host {sender}: disabled"))
+            self.enabled = False
+            self.command_sequence = 0
+        elif cmd.sequence <= self.command_sequence:
             self.rejected += 1                          # repeated or older: never applied
             return
         self.command_sequence = cmd.sequence

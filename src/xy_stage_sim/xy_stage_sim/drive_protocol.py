@@ -21,7 +21,9 @@ COMMAND (host -> drive)
     flags u8          bit 0 enable (servo on; 0 = servo off), bit 1 reset a fault
     current f64[2]    i_q* of x and y [A]
 
-The drive applies the newest valid command on each tick, disables itself (fault
+A command from a new host address opens a new session: the drive disables itself and its
+sequence numbering starts afresh. The drive applies the newest valid command on each tick,
+disables itself (fault
 COMMAND_TIMEOUT) when no valid command arrived for its timeout, and treats NaN/inf or a
 current beyond its limit as a fault (BAD_COMMAND).
 """

@@ -1,0 +1,199 @@
+"""The drive bridge and the networked drive: conformance, a contour, injected faults."""
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+
+from xy_stage_bringup.conformance import Tester, run_conformance
+from xy_stage_bringup.graph import RunOptions, run_graph
+from xy_stage_bringup.presets import load_preset
+from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy
+from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+
+ERROR = 2
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def start_emulator(port, *extra):
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
+                                "--port", str(port), "--duration", "120", *extra],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    assert process.poll() is None, process.communicate()
+    return process
+
+
+@pytest.fixture(scope="module")
+def emulator():
+    port = free_port()
+    process = start_emulator(port)
+    yield port
+    process.terminate()
+    process.communicate(timeout=10)
+
+
+def test_simulated_stage_passes_conformance():
+    results = run_conformance("sim")
+    assert all(r.passed for r in results), [(r.name, r.detail) for r in results if not r.passed]
+    assert len(results) == 8
+
+
+def test_bridge_and_emulator_pass_conformance(emulator):
+    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="xy-emulator")
+    assert all(r.passed for r in results), [(r.name, r.detail) for r in results if not r.passed]
+    assert len(results) == 8
+
+
+def test_bridge_refuses_a_drive_it_does_not_expect(emulator):
+    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="the-lab-x-axis")
+    assert not results[0].passed
+    assert "wrong drive: it reports 'xy-emulator', expected 'the-lab-x-axis'" in results[0].detail
+
+
+def test_bridge_refuses_to_start_unnamed():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ValueError, match="expected_drive_id does not name the drive"):
+            DriveBridgeNode(context=context)
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_contour_through_the_bridge_tracks_like_the_simulated_stage(short_preset, tmp_path):
+    port = free_port()
+    process = start_emulator(port, "--preset", str(short_preset), "--contour", "circle")
+    try:
+        preset = load_preset(short_preset)
+        bridge = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
+                                      out=tmp_path / "bridge", mode="realtime", rerun=None,
+                                      drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
+                                      progress=False))
+    finally:
+        process.terminate()
+        process.communicate(timeout=10)
+    sim = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
+                               out=tmp_path / "sim", mode="realtime", rerun=None, progress=False))
+    lockstep = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
+                                    out=tmp_path / "lockstep", rerun=None, progress=False))
+    assert bridge["outcome"] == "finished" and sim["outcome"] == "finished", (bridge, sim)
+    assert bridge["realtime"]["missing_commands"] < 0.2 * bridge["realtime"]["ticks"]
+    # real time on this VM is noisy (stalls of up to ~100 ms, and in one process the stage
+    # shares the GIL with every node): the bridge must track no worse than the simulated
+    # stage in real time, and stay near the deterministic lockstep result
+    reference = lockstep["ATE_um"]
+    print(f"\nATE lockstep {reference:.1f} um, real-time stage {sim['ATE_um']:.1f} um, "
+          f"bridge + emulator {bridge['ATE_um']:.1f} um")
+    assert bridge["ATE_um"] < max(1.5 * sim["ATE_um"], 3.0 * reference + 20.0)
+    assert bridge["ATE_um"] > 0.5 * reference
+
+
+@pytest.fixture
+def link(emulator):
+    """Bridge -> fault proxy -> emulator, with a tester playing the controllers."""
+    proxy = UdpFaultProxy(("127.0.0.1", emulator))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = EventsExecutor(context=context)
+    bridge = DriveBridgeNode(context=context, parameter_overrides=[
+        Parameter("drive_address", value=f"udp://127.0.0.1:{proxy.address[1]}"),
+        Parameter("expected_drive_id", value="xy-emulator")])
+    executor.add_node(bridge)
+    tester = Tester(context, executor, bridge, 0.001)
+    tester.current = 0.0
+    assert tester.spin_for(3.0, lambda: bridge.drive_verified)
+    tester.call(tester.reset_client, tester.Trigger.Request())   # a fault left by another test
+    tester.spin_for(0.2)
+    answer = tester.call(tester.enable_client, tester.SetBool.Request(data=True))
+    assert answer.success, answer.message
+    tester.current = lambda axis: 1.0 if axis == "x" else 0.0
+    assert tester.spin_for(1.0, lambda: tester.latest() is not None
+                           and tester.latest().velocity[0] > 0.001)
+    yield proxy, bridge, tester
+    tester.current = 0.0
+    tester.call(tester.enable_client, tester.SetBool.Request(data=False))
+    bridge.stop()
+    bridge.destroy_node()
+    executor.shutdown()
+    rclpy.shutdown(context=context)
+    proxy.close()
+
+
+def time_to_safe_state(tester, limit=2.0):
+    """Seconds until an ERROR on /diagnostics and both axes at rest (None: not reached)."""
+    start = time.monotonic()
+    if not tester.spin_for(limit, lambda: tester.level() == ERROR and tester.at_rest()):
+        return None
+    return time.monotonic() - start
+
+
+def test_dropped_commands_stop_the_drive(link):
+    proxy, bridge, tester = link
+    proxy.to_drive.drop = 1.0
+    elapsed = time_to_safe_state(tester)
+    assert elapsed is not None and elapsed < 0.6
+    assert "COMMAND_TIMEOUT" in tester.status.message
+    print(f"\nfault injection: all commands dropped -> safe state in {elapsed * 1e3:.0f} ms")
+
+
+def test_lost_state_packets_stop_the_drive(link):
+    proxy, bridge, tester = link
+    proxy.to_host.drop = 1.0
+    start = time.monotonic()
+    assert tester.spin_for(1.0, lambda: tester.level() == ERROR)
+    assert "drive silent" in tester.status.message
+    elapsed = time.monotonic() - start
+    proxy.to_host.drop = 0.0                 # look again: the drive has stopped by now
+    assert tester.spin_for(1.0, tester.at_rest)
+    print(f"\nfault injection: drive's state lost -> bridge fault in {elapsed * 1e3:.0f} ms")
+
+
+def test_delayed_state_stops_the_drive(link):
+    proxy, bridge, tester = link
+    proxy.to_host.delay = 0.5
+    elapsed = time_to_safe_state(tester, limit=3.0)
+    assert elapsed is not None
+    print(f"\nfault injection: state delayed 500 ms -> safe state in {elapsed * 1e3:.0f} ms")
+
+
+def test_corrupt_and_duplicated_commands_are_dropped_without_harm(link):
+    proxy, bridge, tester = link
+    rejected_before = bridge.drive["rejected"]
+    proxy.to_drive.corrupt = 0.3
+    proxy.to_drive.duplicate = 0.3
+    tester.spin_for(1.0)
+    assert bridge.drive["rejected"] - rejected_before > 100      # CRC and repeated sequence
+    assert tester.level() != ERROR and tester.latest().velocity[0] > 0.001   # still moving
+    proxy.to_host.corrupt = 0.3
+    tester.spin_for(0.5)
+    assert bridge.stats.bad_packets > 50 and tester.level() != ERROR
+    print(f"\nfault injection: 30 % corrupt + 30 % duplicate: {bridge.drive['rejected']} "
+          f"commands and {bridge.stats.bad_packets} states dropped, motion continued")
+
+
+def test_nan_from_a_controller_stops_the_drive(link):
+    proxy, bridge, tester = link
+    tester.current = lambda axis: float("nan") if axis == "y" else 1.0
+    elapsed = time_to_safe_state(tester)
+    assert elapsed is not None and "invalid command on axis y" in tester.status.message
+    print(f"\nfault injection: NaN command -> safe state in {elapsed * 1e3:.0f} ms")
+
+
+def test_silent_controllers_stop_the_drive(link):
+    proxy, bridge, tester = link
+    tester.current = None                    # as if every controller process were killed
+    elapsed = time_to_safe_state(tester)
+    assert elapsed is not None and "no controller command" in tester.status.message
+    print(f"\nfault injection: controllers silent -> safe state in {elapsed * 1e3:.0f} ms")

@@ -1,0 +1,106 @@
+"""The drive emulator on its own (no ROS): a raw UDP host drives it and breaks the rules."""
+import math
+import socket
+import threading
+import time
+
+import pytest
+
+from xy_stage_bringup.presets import load_preset
+from xy_stage_sim import drive_protocol as proto
+from xy_stage_sim.drive_emulator import DriveEmulator
+
+
+class Host:
+    def __init__(self, address):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect(address)
+        self.sock.settimeout(0.5)
+        self.sequence = 0
+        self.last = None
+
+    def send(self, flags=0, current=(0.0, 0.0), sequence=None, raw=None):
+        if raw is not None:
+            self.sock.send(raw)
+            return
+        self.sequence = self.sequence + 1 if sequence is None else sequence
+        tick = self.last.tick if self.last is not None else 0
+        self.sock.send(proto.build_command(self.sequence, tick, flags, current))
+
+    def run(self, seconds, flags=0, current=(0.0, 0.0), answer=True):
+        """Answer every state for ``seconds``; return the states seen."""
+        seen, end = [], time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                self.last = proto.parse_state(self.sock.recv(2048))
+            except socket.timeout:
+                if answer:
+                    self.send(flags, current)
+                continue
+            seen.append(self.last)
+            if answer:
+                self.send(flags, current)
+        return seen
+
+
+@pytest.fixture
+def emulator():
+    values = dict(load_preset("reference").nodes["/stage"])
+    emu = DriveEmulator(values, port=0, command_timeout=0.1)
+    stop = threading.Event()
+    thread = threading.Thread(target=emu.run, kwargs=dict(stop=stop.is_set), daemon=True)
+    thread.start()
+    host = Host(emu.address)
+    host.send()                       # say hello: the drive learns where to send its state
+    yield emu, host
+    stop.set()
+    thread.join(timeout=2)
+    emu.close()
+
+
+def test_no_motion_until_enabled(emulator):
+    emu, host = emulator
+    states = host.run(0.3, flags=0, current=(2.0, 2.0))
+    assert states and all(not s.flags & proto.ENABLED for s in states)
+    assert states[-1].position[0] == 0.0 and list(states[-1].current) == [0.0, 0.0]
+    states = host.run(0.3, flags=proto.ENABLE, current=(2.0, 0.0))
+    assert states[-1].flags & proto.ENABLED and states[-1].position[0] > 1e-4
+    assert states[-1].drive_id == "xy-emulator"
+    assert all(b.sequence == a.sequence + 1 for a, b in zip(states, states[1:]))
+
+
+def test_disables_itself_when_the_host_goes_silent(emulator):
+    emu, host = emulator
+    host.run(0.3, flags=proto.ENABLE, current=(2.0, 0.0))
+    stopped = time.monotonic()
+    states = host.run(0.5, answer=False)
+    faulted = [s for s in states if s.flags & proto.FAULT]
+    assert faulted and faulted[0].fault == proto.FaultCode.COMMAND_TIMEOUT
+    assert list(faulted[0].current) == [0.0, 0.0] and not faulted[0].flags & proto.ENABLED
+    elapsed = (faulted[0].tick - states[0].tick) * 1e-3
+    assert 0.05 < elapsed < 0.2                     # the 100 ms timeout, give or take a tick
+    assert states[-1].velocity[0] == 0.0             # stopped under friction
+    del stopped
+
+
+def test_corrupt_and_repeated_packets_are_dropped(emulator):
+    emu, host = emulator
+    host.run(0.1, flags=proto.ENABLE)
+    bad = bytearray(proto.build_command(host.sequence + 1, 0, proto.ENABLE, [9.0, 9.0]))
+    bad[12] ^= 0xFF
+    host.send(raw=bytes(bad))
+    host.send(proto.ENABLE, (5.0, 5.0), sequence=host.sequence)     # repeats the last number
+    states = host.run(0.1, flags=proto.ENABLE)
+    assert states[-1].rejected == 2 and not states[-1].flags & proto.FAULT
+    assert all(abs(c) < 1e-12 for s in states for c in s.current)  # neither was applied
+
+
+@pytest.mark.parametrize("current", [(math.nan, 0.0), (0.0, math.inf), (50.0, 0.0)])
+def test_bad_commands_fault_and_reset_clears(emulator, current):
+    emu, host = emulator
+    host.run(0.1, flags=proto.ENABLE)
+    host.send(proto.ENABLE, current)
+    states = host.run(0.1, flags=proto.ENABLE)
+    assert states[-1].fault == proto.FaultCode.BAD_COMMAND and not states[-1].flags & proto.ENABLED
+    states = host.run(0.1, flags=proto.ENABLE | proto.RESET)
+    assert states[-1].fault == proto.FaultCode.NONE and states[-1].flags & proto.ENABLED
