@@ -23,3 +23,9 @@ def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name
 @pytest.fixture(scope="session")
 def short_preset(tmp_path_factory):
     return write_short_preset(tmp_path_factory.mktemp("preset"))
+
+
+@pytest.fixture
+def make_preset(tmp_path):
+    """``make_preset(duration=..., ramp=..., name=...)``: a scaled reference preset file."""
+    return lambda **kwargs: write_short_preset(tmp_path, **kwargs)

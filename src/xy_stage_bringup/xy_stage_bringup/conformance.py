@@ -37,6 +37,7 @@ class CheckResult:
 
 
 class Tester:
+    __test__ = False     # not a pytest test class
     """Plays the controllers and watches the drive."""
 
     def __init__(self, context, executor, drive_node, sample_time: float):

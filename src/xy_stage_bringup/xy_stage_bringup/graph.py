@@ -132,19 +132,25 @@ class Graph:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.executor = EventsExecutor()
         self.nodes = []
+        # A networked drive ticks (and reports its state) before it is enabled: the planner
+        # starts only once the drive is enabled, so the contour never begins on a drive
+        # that is not yet following it. The simulated stage only ticks once enabled.
+        self.deferred = {"/planner"} if opts.drive != "sim" else set()
+        self.params_file = params_file
         if opts.processes:
             self.start_processes(params_file)
         else:
             from afsmc_controller.controller_node import ControllerNode
-            from contour_planner.planner_node import PlannerNode
             if opts.drive == "sim":
                 from xy_stage_sim.stage_node import StageNode
                 self.stage = StageNode()
             else:
                 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
                 self.stage = DriveBridgeNode()
-            self.nodes += [self.stage, PlannerNode(),
-                           ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
+            self.nodes += [self.stage, ControllerNode(namespace="/x"),
+                           ControllerNode(namespace="/y")]
+            if not self.deferred:
+                self.start_planner()
         self.recorder = RecorderNode(bag_path, sink)
         self.launcher = rclpy.create_node("xystage")
         self.nodes += [self.recorder, self.launcher]
@@ -154,8 +160,20 @@ class Graph:
         for node in self.nodes:
             self.executor.add_node(node)
 
-    def start_processes(self, params_file: Path) -> None:
+    def start_planner(self) -> None:
+        self.deferred.discard("/planner")
+        if self.opts.processes:
+            self.start_processes(self.params_file, only="/planner")
+            return
+        from contour_planner.planner_node import PlannerNode
+        planner = PlannerNode()
+        self.nodes.append(planner)
+        self.executor.add_node(planner)
+
+    def start_processes(self, params_file: Path, only: str | None = None) -> None:
         for name, (module, extra) in NODE_MODULES.items():
+            if (only is not None and name != only) or (only is None and name in self.deferred):
+                continue
             if name == "/stage" and self.opts.drive != "sim":
                 module = BRIDGE_MODULE
             command = [sys.executable, "-m", module, *self.context_args, *extra]
@@ -205,7 +223,8 @@ class Graph:
             if dead:
                 raise RunError("a node died during start-up: " + "; ".join(dead))
             missing = [t for t, n in self.recorder.publisher_counts().items()
-                       if n == 0 and not (t == topics.CLOCK and self.opts.drive != "sim")]
+                       if n == 0 and not (t == topics.CLOCK and self.opts.drive != "sim")
+                       and not (t == topics.SETPOINT and "/planner" in self.deferred)]
             if not missing and self.enable_client.service_is_ready():
                 return
         raise RunError(f"the graph did not connect within {timeout:.0f} s; no publisher on: "
@@ -288,6 +307,9 @@ def run_graph(opts: RunOptions) -> dict:
         graph = Graph(opts, params_file, bag_path, sink)
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
         graph.enable()
+        if graph.deferred:
+            graph.start_planner()
+            graph.wait_connected(timeout=CONNECT_TIMEOUT)
         start_wall = time.monotonic()
         deadline = start_wall + opts.timeout
         last_report = start_wall
@@ -319,7 +341,7 @@ def run_graph(opts: RunOptions) -> dict:
         wall = time.monotonic() - start_wall
         # let the recorder drain what is still in flight
         expected = expected_counts(nodes) if opts.mode == "lockstep" else {}
-        drain_until = time.monotonic() + 3.0
+        drain_until = time.monotonic() + (3.0 if expected else 0.3)
         while time.monotonic() < drain_until:
             graph.spin(0.02)
             if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):

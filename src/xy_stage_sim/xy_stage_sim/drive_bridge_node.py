@@ -107,6 +107,7 @@ class DriveBridgeNode(Node):
         self.drive_tick = 0
         self.newest: dict[str, AxisCommand] = {}
         self.received_ns: dict[int, int] = {}
+        self.commands_flowing = False      # commands arrived while enabled (watchdog armed)
         self.last_command_ns = time.monotonic_ns()
         self.last_state_ns = time.monotonic_ns()
         self.reset_pending = 0
@@ -216,11 +217,7 @@ class DriveBridgeNode(Node):
             self.drive_tick = state.tick
             self.received_ns[state.tick] = now
             self.received_ns.pop(state.tick - 1000, None)
-            if counting:
-                if self.first_tick is None:
-                    self.first_tick = state.tick
-                    self.stats.started_ns = now
-                    self.stats.misses_at_start = state.deadline_misses
+            if counting and self.first_tick is not None:     # since the first command
                 self.stats.states += 1
                 self.stats.last_ns = now
             max_ticks = self.params["max_ticks"]
@@ -248,6 +245,7 @@ class DriveBridgeNode(Node):
         with self.lock:
             self.newest[axis] = msg
             self.last_command_ns = time.monotonic_ns()
+            self.commands_flowing = self.commands_flowing or self.enabled
             if self.origin_ns is None or len(self.newest) < len(topics.AXES):
                 return
             wire_origin = self.origin_ns // self.sample_ns
@@ -255,6 +253,11 @@ class DriveBridgeNode(Node):
             if ticks["x"] != ticks["y"]:
                 return                       # wait until both axes answered the same tick
             self.send((self.newest["x"].current, self.newest["y"].current), ticks["x"])
+            if self.first_tick is None and self.enabled:
+                # the run starts with the first command after the enable: count from here
+                self.first_tick = ticks["x"]
+                self.stats.started_ns = time.monotonic_ns()
+                self.stats.misses_at_start = self.drive.get("deadline_misses", 0)
             received = self.received_ns.pop(ticks["x"], None)
             if self.enabled and not self.finished and received is not None:
                 self.stats.commands_sent += 1
@@ -270,6 +273,7 @@ class DriveBridgeNode(Node):
                 response.message = f"refused: fault ({self.bridge_fault}); reset first"
             else:
                 self.enabled = bool(request.data)
+                self.commands_flowing = False
                 response.success = True
                 response.message = "enabled" if self.enabled else "disabled: zero current"
             self.send()
@@ -279,6 +283,7 @@ class DriveBridgeNode(Node):
         with self.lock:
             previous = self.fault
             self.bridge_fault = None
+            self.commands_flowing = False
             self.reset_pending = 3
             self.last_command_ns = time.monotonic_ns()
             self.send()
@@ -296,8 +301,10 @@ class DriveBridgeNode(Node):
                 self.set_fault(f"drive silent for {silent * 1e3:.0f} ms")
             idle = (now - self.last_command_ns) / 1e9
             if idle > self.params["command_timeout"] or not self.enabled or self.origin_ns is None:
-                # keep the link alive with zero current; the drive gets no enable from us
-                if self.enabled and idle > self.params["command_timeout"] and not self.finished:
+                # commands that flowed and stopped are a fault; before the first one (the
+                # controllers may still be starting) the link is kept alive with zero current
+                if self.enabled and self.commands_flowing and not self.finished \
+                        and idle > self.params["command_timeout"]:
                     self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
                 self.send()
 
