@@ -199,3 +199,32 @@ def test_silent_controllers_stop_the_drive(link):
     elapsed = time_to_safe_state(tester)
     assert elapsed is not None and "no controller command" in tester.status.message
     print(f"\nfault injection: controllers silent -> safe state in {elapsed * 1e3:.0f} ms")
+
+
+def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
+    """Commands stop reaching the drive mid-run: the drive disables itself, the run reports
+    the fault, the bag closes readable."""
+    import threading
+
+    from xy_stage_bringup.bag import read_messages
+
+    preset_path = make_preset(duration=2.0, ramp=0.3, name="fault_run")
+    port = free_port()
+    process = start_emulator(port, "--preset", str(preset_path), "--contour", "star")
+    proxy = UdpFaultProxy(("127.0.0.1", port))
+    timer = threading.Timer(2.5, lambda: setattr(proxy.to_drive, "drop", 1.0))
+    timer.start()
+    try:
+        summary = run_graph(RunOptions(
+            preset=load_preset(preset_path), contour="star", controller="afsmc",
+            out=tmp_path / "run", mode="realtime", rerun=None, progress=False,
+            drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator"))
+    finally:
+        timer.cancel()
+        proxy.close()
+        process.terminate()
+        process.communicate(timeout=10)
+    assert "COMMAND_TIMEOUT" in summary["fault"], summary
+    states = list(read_messages(tmp_path / "run" / "bag", {"/joint_states"}))
+    assert len(states) > 500
+    assert all(v == 0.0 for v in states[-1][2].velocity)          # ended at rest

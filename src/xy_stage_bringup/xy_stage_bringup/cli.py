@@ -105,7 +105,7 @@ def cmd_run(args) -> int:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     print(format_summary(summary))
-    return 0 if summary["outcome"] == "finished" else 1
+    return 0 if summary["outcome"] == "finished" and not summary.get("fault") else 1
 
 
 def format_summary(s: dict) -> str:
