@@ -208,11 +208,11 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
 
     from xy_stage_bringup.bag import read_messages
 
-    preset_path = make_preset(duration=2.0, ramp=0.3, name="fault_run")
+    preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run")
     port = free_port()
     process = start_emulator(port, "--preset", str(preset_path), "--contour", "star")
     proxy = UdpFaultProxy(("127.0.0.1", port))
-    timer = threading.Timer(2.5, lambda: setattr(proxy.to_drive, "drop", 1.0))
+    timer = threading.Timer(2.0, lambda: setattr(proxy.to_drive, "drop", 1.0))   # mid-run
     timer.start()
     try:
         summary = run_graph(RunOptions(
