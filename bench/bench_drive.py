@@ -72,14 +72,9 @@ def contour_runs(work: Path) -> list[str]:
 
 
 def fault_injection() -> list[str]:
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.parameter import Parameter
-
-    from xy_stage_bringup.conformance import Tester
+    from xy_stage_bringup.conformance import BridgeLink
     from xy_stage_bringup.presets import load_preset
     from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy
-    from xy_stage_sim.drive_bridge_node import DriveBridgeNode
     from xy_stage_sim.drive_emulator import DriveEmulator
 
     cases = [
@@ -100,19 +95,11 @@ def fault_injection() -> list[str]:
         thread = threading.Thread(target=emu.run, kwargs=dict(stop=stop.is_set), daemon=True)
         thread.start()
         proxy = UdpFaultProxy(emu.address)
-        context = rclpy.Context()
-        rclpy.init(context=context)
-        executor = EventsExecutor(context=context)
-        bridge = DriveBridgeNode(context=context, parameter_overrides=[
-            Parameter("drive_address", value=f"udp://127.0.0.1:{proxy.address[1]}"),
-            Parameter("expected_drive_id", value="xy-emulator")])
-        executor.add_node(bridge)
-        tester = Tester(context, executor, bridge, 0.001)
-        tester.current = 0.0
-        tester.spin_for(3.0, lambda: bridge.drive_verified)
-        tester.call(tester.enable_client, tester.SetBool.Request(data=True))
-        tester.current = 1.0
-        tester.spin_for(1.0, lambda: tester.latest() is not None and tester.latest().velocity[0] > 0.001)
+        link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}")
+        bridge, tester = link.bridge, link.tester
+        problem = link.enable_and_move(1.0)
+        if problem:
+            lines.append(f"{name:<28}: could not start: {problem}")
         started = time.monotonic()
         if inject is None:
             kill_tick = emu.tick
@@ -136,7 +123,6 @@ def fault_injection() -> list[str]:
             lines.append(f"{name:<28}: bridge fault after {elapsed * 1e3:.0f} ms "
                          f"({tester.status.message if faulted else 'none'}), drive at rest "
                          f"after {(time.monotonic() - started) * 1e3:.0f} ms: {rest}")
-            bridge.stop()
         else:
             inject(proxy, tester, bridge)
             safe = tester.spin_for(3.0, lambda: tester.level() == 2 and tester.at_rest())
@@ -148,10 +134,7 @@ def fault_injection() -> list[str]:
                 lines.append(f"{name:<28}: no fault within 3 s, motion continued "
                              f"(rejected commands {bridge.drive.get('rejected', 0)}, bad state "
                              f"packets {bridge.stats.bad_packets})")
-            bridge.stop()
-        bridge.destroy_node()
-        executor.shutdown()
-        rclpy.shutdown(context=context)
+        link.close()
         proxy.close()
         stop.set()
         thread.join(timeout=2)

@@ -6,10 +6,8 @@ import time
 
 import pytest
 import rclpy
-from rclpy.experimental import EventsExecutor
-from rclpy.parameter import Parameter
 
-from xy_stage_bringup.conformance import Tester, run_conformance
+from xy_stage_bringup.conformance import BridgeLink, run_conformance
 from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy
@@ -104,32 +102,13 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
 
 @pytest.fixture
 def link(emulator):
-    """Bridge -> fault proxy -> emulator, with a tester playing the controllers."""
+    """Bridge -> fault proxy -> emulator, with a tester playing the controllers, x moving."""
     proxy = UdpFaultProxy(("127.0.0.1", emulator))
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = EventsExecutor(context=context)
-    bridge = DriveBridgeNode(context=context, parameter_overrides=[
-        Parameter("drive_address", value=f"udp://127.0.0.1:{proxy.address[1]}"),
-        Parameter("expected_drive_id", value="xy-emulator")])
-    executor.add_node(bridge)
-    tester = Tester(context, executor, bridge, 0.001)
-    tester.current = 0.0
-    assert tester.spin_for(3.0, lambda: bridge.drive_verified)
-    tester.call(tester.reset_client, tester.Trigger.Request())   # a fault left by another test
-    tester.spin_for(0.2)
-    answer = tester.call(tester.enable_client, tester.SetBool.Request(data=True))
-    assert answer.success, answer.message
-    tester.current = lambda axis: 1.0 if axis == "x" else 0.0
-    assert tester.spin_for(1.0, lambda: tester.latest() is not None
-                           and tester.latest().velocity[0] > 0.001)
-    yield proxy, bridge, tester
-    tester.current = 0.0
-    tester.call(tester.enable_client, tester.SetBool.Request(data=False))
-    bridge.stop()
-    bridge.destroy_node()
-    executor.shutdown()
-    rclpy.shutdown(context=context)
+    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}")
+    problem = link.enable_and_move(1.0)
+    assert problem is None, problem
+    yield proxy, link.bridge, link.tester
+    link.close()
     proxy.close()
 
 

@@ -279,3 +279,52 @@ def format_report(results: list[CheckResult]) -> str:
     passed = sum(r.passed for r in results)
     lines.append(f"conformance: {passed} passed, {len(results) - passed} failed")
     return "\n".join(lines)
+
+
+class BridgeLink:
+    """A drive bridge to ``address`` in a ROS context of its own, with a ``Tester`` playing
+    the controllers: for fault-injection tests and benchmarks."""
+
+    def __init__(self, address: str, drive_id: str = "xy-emulator", sample_time: float = 0.001):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from rclpy.parameter import Parameter
+
+        from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.bridge = DriveBridgeNode(context=self.context, parameter_overrides=[
+            Parameter("drive_address", value=address),
+            Parameter("expected_drive_id", value=drive_id),
+            Parameter("sample_time", value=sample_time)])
+        self.executor.add_node(self.bridge)
+        self.tester = Tester(self.context, self.executor, self.bridge, sample_time)
+        self.tester.current = 0.0
+
+    def enable_and_move(self, current: float = 1.0, timeout: float = 3.0) -> str | None:
+        """Reset, enable and move x at ``current``; None when moving, else what went wrong."""
+        t = self.tester
+        if not t.spin_for(timeout, lambda: self.bridge.drive_verified):
+            return "the drive did not identify itself"
+        t.call(t.reset_client, t.Trigger.Request())        # a fault left by an earlier user
+        t.spin_for(0.2)
+        answer = t.call(t.enable_client, t.SetBool.Request(data=True))
+        if answer is None or not answer.success:
+            return f"enable refused: {answer.message if answer else 'no answer'}"
+        t.current = lambda axis: current if axis == "x" else 0.0
+        if not t.spin_for(1.0, lambda: t.latest() is not None and t.latest().velocity[0] > 0.001):
+            return "x does not move"
+        return None
+
+    def close(self) -> None:
+        import rclpy
+        if self.bridge.running:
+            self.tester.current = 0.0
+            self.tester.call(self.tester.enable_client, self.tester.SetBool.Request(data=False),
+                             timeout=1.0)
+            self.bridge.stop()
+        self.bridge.destroy_node()
+        self.executor.shutdown()
+        rclpy.shutdown(context=self.context)
