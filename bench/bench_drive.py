@@ -81,6 +81,7 @@ def fault_injection() -> list[str]:
         ("all commands dropped", lambda p, t, b: setattr(p.to_drive, "drop", 1.0)),
         ("drive's state lost", lambda p, t, b: setattr(p.to_host, "drop", 1.0)),
         ("state delayed 500 ms", lambda p, t, b: setattr(p.to_host, "delay", 0.5)),
+        ("commands delayed 150 ms", lambda p, t, b: setattr(p.to_drive, "delay", 0.15)),
         ("30 % commands corrupt", lambda p, t, b: setattr(p.to_drive, "corrupt", 0.3)),
         ("30 % commands duplicated", lambda p, t, b: setattr(p.to_drive, "duplicate", 0.3)),
         ("NaN from a controller", lambda p, t, b: setattr(t, "current", float("nan"))),

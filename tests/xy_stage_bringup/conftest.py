@@ -3,11 +3,12 @@ import pytest
 from xy_stage_bringup.presets import load_preset
 
 
-def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name="short"):
+def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name="short",
+                       speed: float = 1.0):
     """The reference preset with a short, small contour (same physics and gains): the
-    speeds stay those of the 10 s reference contours (a few mm/s to 20 mm/s)."""
+    speeds stay those of the 10 s reference contours (a few mm/s to 20 mm/s) times ``speed``."""
     reference = load_preset("reference").path.read_text()
-    scale = duration / 10.0
+    scale = speed * duration / 10.0
     text = reference.replace("    duration: 10.0 ", f"    duration: {duration} ").replace(
         "    ramp_time: 0.5 ", f"    ramp_time: {ramp} ")
     for key, size in (("star_side", 0.025), ("circle_radius", 0.025),

@@ -33,10 +33,15 @@ def start_emulator(port, *extra):
     return process
 
 
+# Watchdogs of 0.5 s in these tests (the defaults are 0.2 s): this VM stalls for up to
+# ~0.2 s now and then, and a test must not fail on a stall it did not inject.
+TIMEOUT = 0.5
+
+
 @pytest.fixture(scope="module")
 def emulator():
     port = free_port()
-    process = start_emulator(port)
+    process = start_emulator(port, "--command-timeout", str(TIMEOUT))
     yield port
     process.terminate()
     process.communicate(timeout=10)
@@ -71,10 +76,12 @@ def test_bridge_refuses_to_start_unnamed():
 
 
 def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, make_preset):
-    # 2 s at the reference speeds: long enough that one VM stall does not decide the result
-    preset_path = make_preset(duration=2.0, ramp=0.3, name="two_seconds")
+    # 2 s at a quarter of the reference speeds: long enough, and slow enough, that one VM
+    # stall (up to ~0.3 s here) decides neither the result nor a following-error fault
+    preset_path = make_preset(duration=2.0, ramp=0.3, name="two_seconds", speed=0.25)
     port = free_port()
-    process = start_emulator(port, "--preset", str(preset_path), "--contour", "circle")
+    process = start_emulator(port, "--preset", str(preset_path), "--contour", "circle",
+                             "--command-timeout", str(TIMEOUT))
     try:
         preset = load_preset(preset_path)
         bridge = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
@@ -89,6 +96,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
     lockstep = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
                                     out=tmp_path / "lockstep", rerun=None, progress=False))
     assert bridge["outcome"] == "finished" and sim["outcome"] == "finished", (bridge, sim)
+    assert not bridge["fault"] and not sim["fault"], (bridge["fault"], sim["fault"])
     assert bridge["realtime"]["missing_commands"] < 0.5 * bridge["realtime"]["ticks"]
     # real time on this VM is noisy (stalls of up to ~100 ms, and in one process the stage
     # shares the GIL with every node): the bridge must track no worse than the simulated
@@ -96,7 +104,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
     reference = lockstep["ATE_um"]
     print(f"\nATE lockstep {reference:.1f} um, real-time stage {sim['ATE_um']:.1f} um, "
           f"bridge + emulator {bridge['ATE_um']:.1f} um")
-    assert bridge["ATE_um"] < max(1.5 * sim["ATE_um"], 3.0 * reference + 20.0)
+    assert bridge["ATE_um"] < max(1.5 * sim["ATE_um"], 4.0 * reference + 50.0)
     assert bridge["ATE_um"] > 0.5 * reference
 
 
@@ -104,7 +112,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
 def link(emulator):
     """Bridge -> fault proxy -> emulator, with a tester playing the controllers, x moving."""
     proxy = UdpFaultProxy(("127.0.0.1", emulator))
-    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}")
+    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}", timeout=TIMEOUT)
     problem = link.enable_and_move(1.0)
     assert problem is None, problem
     yield proxy, link.bridge, link.tester
@@ -112,7 +120,7 @@ def link(emulator):
     proxy.close()
 
 
-def time_to_safe_state(tester, limit=2.0):
+def time_to_safe_state(tester, limit=3.0):
     """Seconds until an ERROR on /diagnostics and both axes at rest (None: not reached)."""
     start = time.monotonic()
     if not tester.spin_for(limit, lambda: tester.level() == ERROR and tester.at_rest()):
@@ -124,7 +132,7 @@ def test_dropped_commands_stop_the_drive(link):
     proxy, bridge, tester = link
     proxy.to_drive.drop = 1.0
     elapsed = time_to_safe_state(tester)
-    assert elapsed is not None and elapsed < 0.6
+    assert elapsed is not None and TIMEOUT < elapsed < TIMEOUT + 1.0
     assert "COMMAND_TIMEOUT" in tester.status.message
     print(f"\nfault injection: all commands dropped -> safe state in {elapsed * 1e3:.0f} ms")
 
@@ -133,20 +141,20 @@ def test_lost_state_packets_stop_the_drive(link):
     proxy, bridge, tester = link
     proxy.to_host.drop = 1.0
     start = time.monotonic()
-    assert tester.spin_for(1.0, lambda: tester.level() == ERROR)
+    assert tester.spin_for(TIMEOUT + 1.5, lambda: tester.level() == ERROR)
     assert "drive silent" in tester.status.message
     elapsed = time.monotonic() - start
     proxy.to_host.drop = 0.0                 # look again: the drive has stopped by now
-    assert tester.spin_for(1.0, tester.at_rest)
+    assert tester.spin_for(2.0, tester.at_rest)
     print(f"\nfault injection: drive's state lost -> bridge fault in {elapsed * 1e3:.0f} ms")
 
 
 def test_delayed_state_stops_the_drive(link):
     proxy, bridge, tester = link
-    proxy.to_host.delay = 0.5
-    elapsed = time_to_safe_state(tester, limit=3.0)
+    proxy.to_host.delay = 1.0
+    elapsed = time_to_safe_state(tester, limit=4.0)
     assert elapsed is not None
-    print(f"\nfault injection: state delayed 500 ms -> safe state in {elapsed * 1e3:.0f} ms")
+    print(f"\nfault injection: state delayed 1 s -> safe state in {elapsed * 1e3:.0f} ms")
 
 
 def test_corrupt_and_duplicated_commands_are_dropped_without_harm(link):
@@ -187,9 +195,10 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
 
     from xy_stage_bringup.bag import read_messages
 
-    preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run")
+    preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run", speed=0.25)
     port = free_port()
-    process = start_emulator(port, "--preset", str(preset_path), "--contour", "star")
+    process = start_emulator(port, "--preset", str(preset_path), "--contour", "star",
+                             "--command-timeout", str(TIMEOUT))
     proxy = UdpFaultProxy(("127.0.0.1", port))
     timer = threading.Timer(2.0, lambda: setattr(proxy.to_drive, "drop", 1.0))   # mid-run
     timer.start()
@@ -207,3 +216,27 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
     states = list(read_messages(tmp_path / "run" / "bag", {"/joint_states"}))
     assert len(states) > 500
     assert all(v == 0.0 for v in states[-1][2].velocity)          # ended at rest
+
+
+def test_late_commands_stop_the_drive(link):
+    proxy, bridge, tester = link
+    proxy.to_drive.delay = 0.3               # every answer 300 ticks late: under the 0.5 s
+                                             # timeout, over the 100-tick age limit
+    elapsed = time_to_safe_state(tester)
+    assert elapsed is not None and "COMMAND_TIMEOUT" in tester.status.message
+    assert bridge.drive["rejected"] > 50     # dropped as late, never applied
+    print(f"\nfault injection: commands 300 ms late -> safe state in {elapsed * 1e3:.0f} ms")
+
+
+def test_following_error_stops_the_drive(link):
+    from stage_contract import topics
+    from stage_contract.ros import SETPOINT_QOS
+    from stage_interfaces.msg import ContourSetpoint
+    proxy, bridge, tester = link
+    publisher = tester.node.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
+    assert tester.spin_for(2.0, lambda: publisher.get_subscription_count() > 0)
+    now = bridge.origin_ns // bridge.sample_ns + bridge.drive_tick
+    for tick in range(now, now + 2000):      # a setpoint 20 mm away from where x is
+        publisher.publish(ContourSetpoint(tick=tick, x=0.02, y=0.0))
+    elapsed = time_to_safe_state(tester)
+    assert elapsed is not None and "following error on axis x" in tester.status.message

@@ -20,7 +20,8 @@ from sensor_msgs.msg import JointState
 from afsmc_controller.controller import initial_adaptive_state, control_step
 from afsmc_controller.parameters import CONTROLLER_NODE_PARAMETERS, controller_params
 from stage_contract import topics
-from stage_contract.ros import COMMAND_QOS, SETPOINT_QOS, STATE_QOS, declare_schema, watch_schema
+from stage_contract.ros import (COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS, declare_schema,
+                                watch_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
 
 
@@ -33,6 +34,8 @@ class ControllerNode(Node):
         self.axis = self.values["axis"]
         self.joint = self.values["joint_name"] or self.axis
         self.params = controller_params(self.values)
+        # the first call of a compiled function loads it (~0.2 s): do that now, not on tick 0
+        control_step(self.params, initial_adaptive_state(self.params), 0.0, 0.0, 0.0, 0.0, 0.0)
         self.adaptive = initial_adaptive_state(self.params)
         self.sample_ns = topics.seconds_to_ns(self.params.sample_time)
         self.setpoints: dict[int, ContourSetpoint] = {}
@@ -50,7 +53,7 @@ class ControllerNode(Node):
         self.command_msg = AxisCommand()
         self.state_msg = ControllerState(axis=self.axis, controller=self.values["controller"])
         self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
         self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
                                f"(joint {self.joint!r})")
 

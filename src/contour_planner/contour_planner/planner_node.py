@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from contour_planner.contours import ContourError
 from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
 from stage_contract import topics
-from stage_contract.ros import SETPOINT_QOS, STATE_QOS, declare_schema
+from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema
 from stage_contract.schema import check_value
 from stage_interfaces.msg import ContourSetpoint
 from stage_interfaces.srv import StartContour
@@ -57,7 +57,7 @@ class PlannerNode(Node):
         self.time_origin_ns = 0
         self.pub = self.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
         self.msg = ContourSetpoint()     # reused: publish() serialises it at once
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
         self.create_service(StartContour, topics.START_CONTOUR_SERVICE, self.on_start_contour)
         self.get_logger().info(f"planner: {self.contour.name}, {self.contour.duration} s, "
                                f"window {self.values['window']} ticks")

@@ -14,6 +14,12 @@ from stage_contract.schema import check_value
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# A node that acts on the state (controllers, planner) wants the newest one: in lockstep only
+# one state is ever outstanding, and in real time a state it could not answer in time is
+# worth nothing, so a backlog after a stall is dropped instead of answered late.
+LATEST_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = STATE_QOS
 SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                           reliability=ReliabilityPolicy.RELIABLE,

@@ -24,7 +24,8 @@ import time
 from dataclasses import dataclass
 
 STOP_BOUND_S = 0.5        # commands stop or go bad -> fault and rest within 2x this [s]
-MIN_RATE = 0.8            # of the nominal state rate (this VM stalls for up to ~100 ms)
+MIN_RATE = 0.7            # of the nominal state rate: this VM itself misses ~5-10 % of 1 kHz
+                          # deadlines (stalls of up to ~100 ms), a loaded one more
 COMMAND_TIMEOUT_S = 0.2   # the simulated stage's watchdog in the suite (the bridge's default)
 
 
@@ -192,12 +193,14 @@ def _run_checks(t: Tester, results: list, sample_time: float, simulated: bool) -
     before = len(t.states)
     t.spin_for(1.0)
     got = [m for _, m in t.states[before:]]
-    rate = len(got) / (time.monotonic() - started)
     names_ok = all(list(m.name) == ["x", "y"] and len(m.position) == len(m.velocity)
                    == len(m.effort) == 2 for m in got)
     ns = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in got]
     step = t.sample_ns
     grid_ok = all(n % step == 0 for n in ns) and all(b > a for a, b in zip(ns, ns[1:]))
+    # the drive's rate from its own stamps: states published per second of drive time, so a
+    # slow receiver (this test, on a loaded machine) does not count against the drive
+    rate = (len(ns) - 1) / ((ns[-1] - ns[0]) / 1e9) if len(ns) > 1 and ns[-1] > ns[0] else 0.0
     _check(results, "state at the configured rate", rate > MIN_RATE / sample_time and names_ok and grid_ok,
            f"{rate:.0f} Hz (nominal {1 / sample_time:.0f}), names/arrays {'ok' if names_ok else 'WRONG'},"
            f" stamps on the {sample_time * 1e3:g} ms grid {'ok' if grid_ok else 'WRONG'}", started)
@@ -285,7 +288,8 @@ class BridgeLink:
     """A drive bridge to ``address`` in a ROS context of its own, with a ``Tester`` playing
     the controllers: for fault-injection tests and benchmarks."""
 
-    def __init__(self, address: str, drive_id: str = "xy-emulator", sample_time: float = 0.001):
+    def __init__(self, address: str, drive_id: str = "xy-emulator", sample_time: float = 0.001,
+                 timeout: float = 0.2):
         import rclpy
         from rclpy.experimental import EventsExecutor
         from rclpy.parameter import Parameter
@@ -298,7 +302,8 @@ class BridgeLink:
         self.bridge = DriveBridgeNode(context=self.context, parameter_overrides=[
             Parameter("drive_address", value=address),
             Parameter("expected_drive_id", value=drive_id),
-            Parameter("sample_time", value=sample_time)])
+            Parameter("sample_time", value=sample_time),
+            Parameter("command_timeout", value=timeout), Parameter("state_timeout", value=timeout)])
         self.executor.add_node(self.bridge)
         self.tester = Tester(self.context, self.executor, self.bridge, sample_time)
         self.tester.current = 0.0

@@ -84,6 +84,11 @@ def resolved_parameters(opts: RunOptions) -> dict:
                            "auto_enable": False, "diagnostics_period": stage["diagnostics_period"],
                            "drive_address": opts.drive, "expected_drive_id": opts.drive_id,
                            "current_limit": min(stage["x.current_limit"], stage["y.current_limit"]),
+                           "following_error_limit": min(stage["x.following_error_limit"],
+                                                        stage["y.following_error_limit"]),
+                           # the stage's watchdog time is the bridge's, both ways
+                           "command_timeout": stage["command_timeout"],
+                           "state_timeout": stage["command_timeout"],
                            "force_constant": stage["x.force_constant"]}
     return nodes
 
@@ -132,6 +137,7 @@ class Graph:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.executor = EventsExecutor()
         self.nodes = []
+        self.spinning = False
         # A networked drive ticks (and reports its state) before it is enabled: the planner
         # starts only once the drive is enabled, so the contour never begins on a drive
         # that is not yet following it. The simulated stage only ticks once enabled.
@@ -147,8 +153,12 @@ class Graph:
             else:
                 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
                 self.stage = DriveBridgeNode()
+            from contour_planner.planner_node import PlannerNode
             self.nodes += [self.stage, ControllerNode(namespace="/x"),
                            ControllerNode(namespace="/y")]
+            # created now (creating a node blocks the spinning thread for a while), spun
+            # from start_planner() on; its state subscription keeps only the newest state
+            self.planner = PlannerNode()
             if not self.deferred:
                 self.start_planner()
         self.recorder = RecorderNode(bag_path, sink)
@@ -159,16 +169,16 @@ class Graph:
                                           self.on_diagnostics, DIAGNOSTICS_QOS)
         for node in self.nodes:
             self.executor.add_node(node)
+        self.spinning = True
 
     def start_planner(self) -> None:
         self.deferred.discard("/planner")
         if self.opts.processes:
             self.start_processes(self.params_file, only="/planner")
             return
-        from contour_planner.planner_node import PlannerNode
-        planner = PlannerNode()
-        self.nodes.append(planner)
-        self.executor.add_node(planner)
+        self.nodes.append(self.planner)
+        if self.spinning:
+            self.executor.add_node(self.planner)
 
     def start_processes(self, params_file: Path, only: str | None = None) -> None:
         for name, (module, extra) in NODE_MODULES.items():

@@ -21,8 +21,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
-from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS, declare_schema
-from stage_interfaces.msg import AxisCommand
+from stage_contract.ros import (COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS,
+                                declare_schema)
+from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.parameters import STAGE_PARAMETERS
 
@@ -43,6 +44,9 @@ BRIDGE_PARAMETERS = {
                           description="|i_q*| above this is refused as a fault [A]"),
     "force_constant": dict(default=0.96, range=(1e-6, 1e4),
                            description="Kt [N/A] of the drive, for the effort field [N]"),
+    "following_error_limit": dict(default=0.005, range=(0.0, 10.0),
+                                  description="|setpoint - position| beyond this faults the "
+                                              "bridge [m]; 0 disables the check"),
 }
 
 
@@ -53,6 +57,7 @@ class BridgeStats:
         self.stale_states = 0         # repeated or older sequence numbers
         self.lost_states = 0          # gaps in the state sequence
         self.commands_sent = 0
+        self.late_commands = 0        # answers to states more than LATE_TICKS old
         self.drive_misses = 0
         self.misses_at_start = None
         self.latencies_ns: list[int] = []      # state packet in -> its command out (ROS side)
@@ -70,7 +75,7 @@ class BridgeStats:
                 "nominal_rate_hz": 1.0 / sample_time,
                 "deadline_misses": misses,
                 "deadline_miss_rate": misses / max(self.states, 1),
-                "late_commands": 0,
+                "late_commands": self.late_commands,
                 "missing_commands": max(self.states - self.commands_sent, 0),
                 "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
                 "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
@@ -108,6 +113,9 @@ class DriveBridgeNode(Node):
         self.newest: dict[str, AxisCommand] = {}
         self.received_ns: dict[int, int] = {}
         self.commands_flowing = False      # commands arrived while enabled (watchdog armed)
+        self.last_sent_ns = 0
+        self.last_currents = (0.0, 0.0)
+        self.last_command_tick = 0
         self.last_command_ns = time.monotonic_ns()
         self.last_state_ns = time.monotonic_ns()
         self.reset_pending = 0
@@ -120,6 +128,8 @@ class DriveBridgeNode(Node):
         for a in topics.AXES:
             self.create_subscription(AxisCommand, topics.command_topic(a),
                                      lambda m, a=a: self.on_command(a, m), COMMAND_QOS)
+        self.setpoints: dict[int, tuple[float, float]] = {}
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.create_timer(0.01, self.on_watchdog)
@@ -130,11 +140,13 @@ class DriveBridgeNode(Node):
     # ------------------------------------------------------------------ status
     @property
     def fault(self) -> str:
-        if self.bridge_fault:
-            return self.bridge_fault
+        """Both sides' faults: the drive's (from its state packets) and the bridge's own."""
+        faults = []
         if self.drive.get("flags", 0) & proto.FAULT:
-            return f"drive fault {proto.FaultCode(self.drive['fault']).name}"
-        return ""
+            faults.append(f"drive fault {proto.FaultCode(self.drive['fault']).name}")
+        if self.bridge_fault:
+            faults.append(self.bridge_fault)
+        return "; ".join(faults)
 
     @property
     def tick(self) -> int:
@@ -155,6 +167,7 @@ class DriveBridgeNode(Node):
         self.sequence += 1
         packet = proto.build_command(self.sequence, self.drive_tick if tick is None else tick,
                                      flags, current if active else (0.0, 0.0))
+        self.last_sent_ns = time.monotonic_ns()
         try:
             self.sock.send(packet)
         except OSError:
@@ -164,6 +177,7 @@ class DriveBridgeNode(Node):
     # on the 1 kHz path): the spin loop waits at most ``next_wakeup()`` in the executor and
     # then calls ``service()``, which handles every datagram that has arrived.
     POLL_S = 0.0002
+    LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
 
     def next_wakeup(self) -> float:
         return self.POLL_S if self.running else 0.05
@@ -229,6 +243,8 @@ class DriveBridgeNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
                 self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
             msg.position = list(state.position)
+            self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
+                                       state.position)
             msg.velocity = list(state.velocity)
             msg.effort = [self.params["force_constant"] * c for c in state.current]
         self.state_pub.publish(msg)
@@ -236,6 +252,24 @@ class DriveBridgeNode(Node):
             self.publish_diagnostics()
 
     # ------------------------------------------------------------------ ROS side
+    def on_setpoint(self, msg: ContourSetpoint) -> None:
+        self.setpoints[msg.tick] = (msg.x, msg.y)
+        if len(self.setpoints) > 20000:
+            for old in sorted(self.setpoints)[:10000]:
+                del self.setpoints[old]
+
+    def check_following_error(self, wire_tick: int, position) -> None:
+        limit = self.params["following_error_limit"]
+        setpoint = self.setpoints.get(wire_tick)
+        if limit <= 0 or setpoint is None or not self.enabled:
+            return
+        for axis, ref, x in zip(topics.AXES, setpoint, position):
+            if abs(ref - x) > limit:
+                self.set_fault(f"following error on axis {axis}: {(ref - x) * 1e3:.3f} mm > "
+                               f"{limit * 1e3:g} mm")
+                self.send()
+                return
+
     def on_command(self, axis: str, msg: AxisCommand) -> None:
         if not (math.isfinite(msg.current) and abs(msg.current) <= self.params["current_limit"]):
             with self.lock:
@@ -244,15 +278,20 @@ class DriveBridgeNode(Node):
             return
         with self.lock:
             self.newest[axis] = msg
-            self.last_command_ns = time.monotonic_ns()
-            self.commands_flowing = self.commands_flowing or self.enabled
             if self.origin_ns is None or len(self.newest) < len(topics.AXES):
                 return
             wire_origin = self.origin_ns // self.sample_ns
             ticks = {a: self.newest[a].tick - wire_origin for a in topics.AXES}
             if ticks["x"] != ticks["y"]:
                 return                       # wait until both axes answered the same tick
-            self.send((self.newest["x"].current, self.newest["y"].current), ticks["x"])
+            if ticks["x"] + self.LATE_TICKS < self.drive_tick:
+                self.stats.late_commands += 1    # answers a state long gone: never forwarded
+                return
+            self.last_command_ns = time.monotonic_ns()
+            self.commands_flowing = self.commands_flowing or self.enabled
+            self.last_currents = (self.newest["x"].current, self.newest["y"].current)
+            self.last_command_tick = ticks["x"]
+            self.send(self.last_currents, ticks["x"])
             if self.first_tick is None and self.enabled:
                 # the run starts with the first command after the enable: count from here
                 self.first_tick = ticks["x"]
@@ -300,13 +339,20 @@ class DriveBridgeNode(Node):
             if self.drive_verified and silent > self.params["state_timeout"]:
                 self.set_fault(f"drive silent for {silent * 1e3:.0f} ms")
             idle = (now - self.last_command_ns) / 1e9
-            if idle > self.params["command_timeout"] or not self.enabled or self.origin_ns is None:
-                # commands that flowed and stopped are a fault; before the first one (the
-                # controllers may still be starting) the link is kept alive with zero current
-                if self.enabled and self.commands_flowing and not self.finished \
-                        and idle > self.params["command_timeout"]:
-                    self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
+            if self.enabled and self.commands_flowing and not self.finished \
+                    and idle > self.params["command_timeout"]:
+                # commands that flowed and stopped: the controllers are gone
+                self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
                 self.send()
+            elif now - self.last_sent_ns > 10_000_000:
+                # nothing sent for 10 ms: keep the link alive at 100 Hz. Before the
+                # controllers answer (or while disabled) with zero current; after, with the
+                # last command held (the drive drops it as late after 100 ticks, and this
+                # bridge faults after command_timeout)
+                if self.commands_flowing:
+                    self.send(self.last_currents, self.last_command_tick)
+                else:
+                    self.send()
 
     def publish_diagnostics(self) -> None:
         fault = self.fault

@@ -20,7 +20,8 @@ from xy_stage_sim.plant import I, X, initial_state, measure, plant_step
 
 class DriveEmulator:
     def __init__(self, stage_values: dict, port: int, host: str = "127.0.0.1",
-                 drive_id: str = "xy-emulator", command_timeout: float = 0.2):
+                 drive_id: str = "xy-emulator", command_timeout: float = 0.2,
+                 max_command_age: int = 100):
         self.values = stage_values
         self.sample_time = stage_values["sample_time"]
         self.period_ns = int(round(self.sample_time * 1e9))
@@ -31,6 +32,7 @@ class DriveEmulator:
         self.velocity = {a: 0.0 for a in AXES}
         self.drive_id = drive_id
         self.timeout_ns = int(command_timeout * 1e9)
+        self.max_command_age = max_command_age     # ticks: an answer to an older state is late
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
@@ -49,6 +51,7 @@ class DriveEmulator:
         self.round_trips_us: list[float] = []
         self.deadline_misses = 0
         self.rejected = 0
+        self.late = 0
         self.events: list[tuple[float, str]] = []     # (drive time [s], what happened)
 
     # ------------------------------------------------------------------ commands
@@ -82,6 +85,10 @@ class DriveEmulator:
             return
         self.command_sequence = cmd.sequence
         self.host_address = sender
+        if cmd.flags & proto.ENABLE and cmd.tick + self.max_command_age < self.tick:
+            self.rejected += 1                          # late: answers a state long gone
+            self.late += 1
+            return
         self.last_command_ns = now_ns
         sent = self.sent_ns.pop(cmd.tick, None)
         if sent is not None and cmd.flags & proto.ENABLE:    # answers, not keep-alives
@@ -184,7 +191,7 @@ class DriveEmulator:
         rtt = np.array(self.round_trips_us)
         return {"ticks": self.tick, "deadline_misses": self.deadline_misses,
                 "deadline_miss_rate": self.deadline_misses / max(self.tick, 1),
-                "rejected_packets": self.rejected,
+                "rejected_packets": self.rejected, "late_commands": self.late,
                 "round_trip_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
                 "round_trip_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
                 "fault": self.fault.name, "events": self.events[-20:]}

@@ -22,10 +22,11 @@ COMMAND (host -> drive)
     current f64[2]    i_q* of x and y [A]
 
 A command from a new host address opens a new session: the drive disables itself and its
-sequence numbering starts afresh. The drive applies the newest valid command on each tick,
-disables itself (fault
-COMMAND_TIMEOUT) when no valid command arrived for its timeout, and treats NaN/inf or a
-current beyond its limit as a fault (BAD_COMMAND).
+sequence numbering starts afresh. A command with a bad CRC, a repeated or older sequence
+number, or (while enabling) answering a state more than 100 ticks old (late) is dropped and
+counted in ``rejected``. The drive applies the newest valid command on each tick, disables
+itself (fault COMMAND_TIMEOUT) when no valid command arrived for its timeout, and treats
+NaN/inf or a current beyond its limit as a fault (BAD_COMMAND).
 """
 from __future__ import annotations
 

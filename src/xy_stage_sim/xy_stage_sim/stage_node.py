@@ -85,6 +85,9 @@ class StageNode(Node):
         self.joint_names = list(p["joint_names"])
         self.plants = {a: axis_plant(p, a) for a in AXES}
         self.states = {a: initial_state(p[f"{a}.initial_position"]) for a in AXES}
+        for a in AXES:   # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
+            plant_step(self.plants[a], initial_state(0.0), 0.0, 0.0, 0.0, self.sample_time, 1)
+            measure(self.plants[a], initial_state(0.0), 0.0, self.sample_time)
         self.measured = {a: self.states[a][X] for a in AXES}
         self.velocity = {a: 0.0 for a in AXES}
         self.applied = {a: 0.0 for a in AXES}
