@@ -276,6 +276,9 @@ class Graph:
         for node in self.nodes:
             self.executor.remove_node(node)
             node.destroy_node()
+        planner = getattr(self, "planner", None)
+        if planner is not None and planner not in self.nodes:
+            planner.destroy_node()           # created, never started (the run ended first)
         self.executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()

@@ -394,6 +394,8 @@ class StageNode(Node):
             missed = lateness // period
             self.stats.deadline_misses += int(missed)
             k += int(missed)                      # skip, never catch up
+        if self.params["max_ticks"]:
+            k = min(k, self.params["max_ticks"])
         self.rt_next = k + 1
         timeout_ns = topics.seconds_to_ns(self.params["command_timeout"])
         with self.lock:
