@@ -239,4 +239,5 @@ def test_following_error_stops_the_drive(link):
     for tick in range(now, now + 2000):      # a setpoint 20 mm away from where x is
         publisher.publish(ContourSetpoint(tick=tick, x=0.02, y=0.0))
     elapsed = time_to_safe_state(tester)
+    tester.node.destroy_publisher(publisher)  # its transient-local history must not outlive us
     assert elapsed is not None and "following error on axis x" in tester.status.message

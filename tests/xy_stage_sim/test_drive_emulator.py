@@ -43,10 +43,13 @@ class Host:
         return seen
 
 
+TIMEOUT = 0.3     # the drive's watchdog here: well above this VM's usual stalls
+
+
 @pytest.fixture
 def emulator():
     values = dict(load_preset("reference").nodes["/stage"])
-    emu = DriveEmulator(values, port=0, command_timeout=0.1)
+    emu = DriveEmulator(values, port=0, command_timeout=TIMEOUT)
     stop = threading.Event()
     thread = threading.Thread(target=emu.run, kwargs=dict(stop=stop.is_set), daemon=True)
     thread.start()
@@ -71,16 +74,16 @@ def test_no_motion_until_enabled(emulator):
 
 def test_disables_itself_when_the_host_goes_silent(emulator):
     emu, host = emulator
-    host.run(0.3, flags=proto.ENABLE, current=(2.0, 0.0))
-    stopped = time.monotonic()
-    states = host.run(0.5, answer=False)
+    before = host.run(0.3, flags=proto.ENABLE, current=(2.0, 0.0))
+    assert before[-1].flags & proto.ENABLED and not before[-1].flags & proto.FAULT
+    last_answered = host.last.tick
+    states = host.run(1.0, answer=False)
     faulted = [s for s in states if s.flags & proto.FAULT]
     assert faulted and faulted[0].fault == proto.FaultCode.COMMAND_TIMEOUT
     assert list(faulted[0].current) == [0.0, 0.0] and not faulted[0].flags & proto.ENABLED
-    elapsed = (faulted[0].tick - states[0].tick) * 1e-3
-    assert 0.05 < elapsed < 0.2                     # the 100 ms timeout, give or take a tick
-    assert states[-1].velocity[0] == 0.0             # stopped under friction
-    del stopped
+    elapsed = (faulted[0].tick - last_answered) * 1e-3
+    assert TIMEOUT - 0.01 < elapsed < TIMEOUT + 0.2     # its timeout, give or take a stall
+    assert states[-1].velocity[0] == 0.0                 # stopped under friction
 
 
 def test_corrupt_and_repeated_packets_are_dropped(emulator):

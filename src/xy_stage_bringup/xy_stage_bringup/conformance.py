@@ -153,7 +153,10 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
                 Parameter("sample_time", value=sample_time)])
         executor.add_node(drive_node)
         t = Tester(context, executor, drive_node, sample_time)
-        _run_checks(t, results, sample_time, simulated=drive == "sim")
+        try:
+            _run_checks(t, results, sample_time, simulated=drive == "sim")
+        finally:
+            t.node.destroy_node()
     except Exception as exc:   # a drive that cannot even start fails the suite, with why
         results.append(CheckResult("drive node starts", False, f"{type(exc).__name__}: {exc}"))
     finally:
@@ -331,5 +334,6 @@ class BridgeLink:
                              timeout=1.0)
             self.bridge.stop()
         self.bridge.destroy_node()
+        self.tester.node.destroy_node()
         self.executor.shutdown()
         rclpy.shutdown(context=self.context)
