@@ -87,7 +87,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
         bridge = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
                                       out=tmp_path / "bridge", mode="realtime", rerun=None,
                                       drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
-                                      progress=False))
+                                      drive_timeout=TIMEOUT, progress=False))
     finally:
         process.terminate()
         process.communicate(timeout=10)
@@ -206,7 +206,8 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
         summary = run_graph(RunOptions(
             preset=load_preset(preset_path), contour="star", controller="afsmc",
             out=tmp_path / "run", mode="realtime", rerun=None, progress=False,
-            drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator"))
+            drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator",
+            drive_timeout=TIMEOUT))
     finally:
         timer.cancel()
         proxy.close()

@@ -17,8 +17,9 @@ from xy_stage_bringup.presets import load_preset
 
 
 def graph_run(preset_path, out, controller="afsmc", contour="star", **kwargs):
+    kwargs.setdefault("progress", False)
     opts = RunOptions(preset=load_preset(preset_path), contour=contour, controller=controller,
-                      out=out, progress=False, **kwargs)
+                      out=out, **kwargs)
     return run_graph(opts)
 
 
@@ -190,3 +191,16 @@ def test_killed_node_is_reported_and_the_bag_stays_readable(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"].startswith("node died: /y/controller exited with code -9")
     assert len(joint_positions(out / "bag")) > 100
+
+
+def test_lockstep_fault_ends_the_run_with_the_reason(short_preset, tmp_path):
+    text = short_preset.read_text().replace(
+        "      static_friction: 0.24\n",
+        "      static_friction: 0.24\n      following_error_limit: 1.0e-9\n")
+    preset = tmp_path / "tight.yaml"
+    preset.write_text(text)
+    start = time.monotonic()
+    summary = graph_run(preset, tmp_path / "fault", rerun=None, progress=True, timeout=120)
+    assert summary["outcome"].startswith("fault: following error on axis x")
+    assert time.monotonic() - start < 60                # stopped, not timed out
+    assert len(joint_positions(tmp_path / "fault" / "bag")) > 1

@@ -107,3 +107,12 @@ def test_bad_commands_fault_and_reset_clears(emulator, current):
     assert states[-1].fault == proto.FaultCode.BAD_COMMAND and not states[-1].flags & proto.ENABLED
     states = host.run(0.1, flags=proto.ENABLE | proto.RESET)
     assert states[-1].fault == proto.FaultCode.NONE and states[-1].flags & proto.ENABLED
+
+
+def test_a_new_host_cannot_enable_with_its_first_packet(emulator):
+    emu, host = emulator
+    host.run(0.2, flags=proto.ENABLE, current=(1.0, 0.0))
+    intruder = Host(emu.address)
+    intruder.send(proto.ENABLE, (3.0, 0.0))          # first word of a new session: "enable"
+    states = intruder.run(0.2, flags=proto.ENABLE, current=(3.0, 0.0), answer=False)
+    assert states and all(not s.flags & proto.ENABLED for s in states[-50:])

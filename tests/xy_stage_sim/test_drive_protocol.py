@@ -42,6 +42,8 @@ def test_kinds_and_sizes_are_checked():
         proto.parse_state(proto.build_command(1, 2, 0, [0.0, 0.0]))
     with pytest.raises(proto.ProtocolError):
         proto.parse_command(b"XYD1\x02short")
+    with pytest.raises(proto.ProtocolError, match="wrong size"):
+        proto.parse_command(proto.build_command(1, 2, 0, [0.0, 0.0]) + b"junk")
 
 
 def test_addresses():

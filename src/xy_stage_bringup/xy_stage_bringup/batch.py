@@ -19,7 +19,8 @@ from afsmc_controller.controller import CONTROLLER_NAMES, control_step, initial_
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
-from xy_stage_sim.plant import I, V, X, initial_state, measure, plant_step, saturate
+from xy_stage_sim.plant import (I, V, X, encoder_position, initial_state, measure, plant_step,
+                                saturate)
 
 COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
            "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
@@ -32,8 +33,8 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
              reference, sample_time, substeps, trace):
     """Run one case in place: ``reference`` (n+1, 6) -> ``trace`` (n+1, len(COLUMNS))."""
     samples = reference.shape[0]
-    meas_x = state_x[X]
-    meas_y = state_y[X]
+    meas_x = encoder_position(plant_x, state_x[X])
+    meas_y = encoder_position(plant_y, state_y[X])
     for k in range(samples):
         t = k * sample_time
         meas_x, vel_x = measure(plant_x, state_x, meas_x, sample_time)

@@ -100,7 +100,8 @@ def cmd_run(args) -> int:
                                        controller=args.controller, out=out, mode=args.mode,
                                        processes=args.processes, rerun=rerun,
                                        timeout=args.timeout, drive=args.drive,
-                                       drive_id=args.drive_id or ""))
+                                       drive_id=args.drive_id or "",
+                                       drive_timeout=args.drive_timeout))
     except RunError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
@@ -207,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="sim (the simulated stage, default) or udp://HOST:PORT: the drive "
                           "bridge to a networked drive (needs --mode realtime and --drive-id)")
     run.add_argument("--drive-id", help="the drive_id the bridge expects the drive to report")
+    run.add_argument("--drive-timeout", type=float, default=0.2,
+                     help="the bridge's watchdogs (silent drive, silent controllers) [s]")
     run.set_defaults(func=cmd_run)
 
     emu = sub.add_parser("drive-emulator", help="a networked servo drive (no ROS) on UDP")

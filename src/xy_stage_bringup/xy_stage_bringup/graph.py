@@ -57,6 +57,7 @@ class RunOptions:
     progress: bool = True
     drive: str = "sim"               # "sim" (the stage node) or udp://HOST:PORT (the bridge)
     drive_id: str = ""               # with a udp drive: the drive_id the bridge must see
+    drive_timeout: float = 0.2       # with a udp drive: the bridge's watchdogs, both ways [s]
 
 
 def resolved_parameters(opts: RunOptions) -> dict:
@@ -79,6 +80,11 @@ def resolved_parameters(opts: RunOptions) -> dict:
         if not opts.drive_id:
             raise RunError("a networked drive needs --drive-id: the bridge refuses to command "
                            "a drive it cannot identify")
+        from xy_stage_sim.drive_protocol import parse_address
+        try:
+            parse_address(opts.drive)
+        except ValueError as exc:
+            raise RunError(f"--drive: {exc}") from exc
         nodes["/stage"] = {"sample_time": stage["sample_time"],
                            "joint_names": stage["joint_names"], "max_ticks": stage["max_ticks"],
                            "auto_enable": False, "diagnostics_period": stage["diagnostics_period"],
@@ -86,9 +92,8 @@ def resolved_parameters(opts: RunOptions) -> dict:
                            "current_limit": min(stage["x.current_limit"], stage["y.current_limit"]),
                            "following_error_limit": min(stage["x.following_error_limit"],
                                                         stage["y.following_error_limit"]),
-                           # the stage's watchdog time is the bridge's, both ways
-                           "command_timeout": stage["command_timeout"],
-                           "state_timeout": stage["command_timeout"],
+                           "command_timeout": opts.drive_timeout,
+                           "state_timeout": opts.drive_timeout,
                            "force_constant": stage["x.force_constant"]}
     return nodes
 
@@ -117,7 +122,8 @@ def write_parameter_file(path: Path, nodes: dict) -> None:
 class Graph:
     """The running nodes and how to watch them."""
 
-    def __init__(self, opts: RunOptions, params_file: Path, bag_path: Path, sink):
+    def __init__(self, opts: RunOptions, params_file: Path, bag_path: Path, sink,
+                 interrupted: list | None = None):
         import rclpy
         from rclpy.experimental import EventsExecutor
         from diagnostic_msgs.msg import DiagnosticArray
@@ -127,6 +133,7 @@ class Graph:
         from xy_stage_bringup.recorder import RecorderNode
 
         self.opts = opts
+        self.interrupted = interrupted if interrupted is not None else []
         self.children: dict[str, subprocess.Popen] = {}
         self.stage = None
         self.stage_status: dict[str, str] = {}
@@ -224,11 +231,16 @@ class Graph:
             return self.stage.fault or ""
         return self.stage_status.get("fault", "")
 
+    def check_interrupted(self) -> None:
+        if self.interrupted:
+            raise RunError(f"interrupted by {self.interrupted[0]} during start-up")
+
     def wait_connected(self, timeout: float) -> None:
         """Until every recorded topic has its publisher and the enable service is up."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self.spin(0.05)
+            self.check_interrupted()
             dead = self.dead_children()
             if dead:
                 raise RunError("a node died during start-up: " + "; ".join(dead))
@@ -249,6 +261,7 @@ class Graph:
             future = self.enable_client.call_async(SetBool.Request(data=True))
             while not future.done() and time.monotonic() < deadline:
                 self.spin(0.05)
+                self.check_interrupted()
             answer = future.result() if future.done() else None
             if answer is not None and answer.success:
                 return
@@ -317,7 +330,7 @@ def run_graph(opts: RunOptions) -> dict:
     outcome = "finished"
     start_wall = None
     try:
-        graph = Graph(opts, params_file, bag_path, sink)
+        graph = Graph(opts, params_file, bag_path, sink, interrupted)
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
         graph.enable()
         if graph.deferred:
@@ -326,6 +339,7 @@ def run_graph(opts: RunOptions) -> dict:
         start_wall = time.monotonic()
         deadline = start_wall + opts.timeout
         last_report = start_wall
+        fault_since = None
         total = nodes["/stage"]["max_ticks"]
         while not graph.finished:
             turn_end = time.monotonic() + 0.1
@@ -342,8 +356,10 @@ def run_graph(opts: RunOptions) -> dict:
             if now > deadline:
                 outcome = f"timed out after {opts.timeout:.0f} s at tick {graph.tick}"
                 break
-            if opts.mode == "lockstep" and graph.fault and now - last_report > 2.0:
-                outcome = f"fault: {graph.fault}"
+            if graph.fault and fault_since is None:
+                fault_since = now
+            if opts.mode == "lockstep" and fault_since is not None and now - fault_since > 2.0:
+                outcome = f"fault: {graph.fault}"     # lockstep stops ticking once at rest
                 break
             if opts.progress and now - last_report >= 1.0:
                 last_report = now

@@ -65,10 +65,12 @@ class BridgeStats:
         self.started_ns = 0
         self.last_ns = 0
 
-    def summary(self, sample_time: float) -> dict:
-        """Counted from the enable on: the drive's ticks, misses and round trips."""
-        rtt = np.array(self.round_trips_us, dtype=float)
-        lat = np.array(self.latencies_ns, dtype=float) / 1e3
+    def summary(self, sample_time: float, live: bool = False) -> dict:
+        """Counted from the enable on: the drive's ticks, misses and round trips. ``live``:
+        percentiles of the last 1000 samples only (cheap enough for the 1 kHz path)."""
+        window = slice(-1000, None) if live else slice(None)
+        rtt = np.array(self.round_trips_us[window], dtype=float)
+        lat = np.array(self.latencies_ns[window], dtype=float) / 1e3
         wall = max(self.last_ns - self.started_ns, 1) / 1e9
         misses = self.drive_misses - (self.misses_at_start or 0)
         return {"ticks": self.states, "tick_rate_hz": self.states / wall if self.states else 0.0,
@@ -143,7 +145,9 @@ class DriveBridgeNode(Node):
         """Both sides' faults: the drive's (from its state packets) and the bridge's own."""
         faults = []
         if self.drive.get("flags", 0) & proto.FAULT:
-            faults.append(f"drive fault {proto.FaultCode(self.drive['fault']).name}")
+            code = self.drive["fault"]
+            name = proto.FaultCode(code).name if code in set(proto.FaultCode) else f"code {code}"
+            faults.append(f"drive fault {name}")
         if self.bridge_fault:
             faults.append(self.bridge_fault)
         return "; ".join(faults)
@@ -362,10 +366,12 @@ class DriveBridgeNode(Node):
             level, message = WARN, "disabled"
         else:
             level, message = OK, "finished" if self.finished else "running"
-        values = {"tick": self.tick, "mode": "realtime", "enabled": self.enabled, "fault": fault,
-                  "finished": self.finished, "drive_id": self.params["expected_drive_id"],
-                  "drive_verified": self.drive_verified, **self.drive}
-        values.update({k: v for k, v in self.stats.summary(self.sample_time).items()
+        values = {f"drive.{k}": v for k, v in self.drive.items()}
+        values.update({"tick": self.tick, "mode": "realtime", "enabled": self.enabled,
+                       "fault": fault, "finished": self.finished,
+                       "drive_id": self.params["expected_drive_id"],
+                       "drive_verified": self.drive_verified})
+        values.update({k: v for k, v in self.stats.summary(self.sample_time, live=True).items()
                        if v is not None})
         msg = DiagnosticArray()
         if self.origin_ns is not None:

@@ -15,7 +15,7 @@ import numpy as np
 
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.parameters import AXES, axis_plant
-from xy_stage_sim.plant import I, X, initial_state, measure, plant_step
+from xy_stage_sim.plant import I, X, encoder_position, initial_state, measure, plant_step
 
 
 class DriveEmulator:
@@ -28,7 +28,7 @@ class DriveEmulator:
         self.substeps = stage_values["substeps"]
         self.plants = {a: axis_plant(stage_values, a) for a in AXES}
         self.states = {a: initial_state(stage_values[f"{a}.initial_position"]) for a in AXES}
-        self.measured = {a: self.states[a][X] for a in AXES}
+        self.measured = {a: encoder_position(self.plants[a], self.states[a][X]) for a in AXES}
         self.velocity = {a: 0.0 for a in AXES}
         self.drive_id = drive_id
         self.timeout_ns = int(command_timeout * 1e9)
@@ -38,6 +38,7 @@ class DriveEmulator:
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
         self.host_address = None
+        self.awaiting_hello = True
         self.enabled = False
         self.fault = proto.FaultCode.NONE
         self.fault_detail = ""
@@ -75,11 +76,13 @@ class DriveEmulator:
             self.rejected += 1
             return
         if sender != self.host_address:
-            # a new host: a new session, numbered afresh, and the drive starts disabled
+            # a new host: a new session, numbered afresh, and the drive starts disabled; it
+            # can enable only after a first packet that does not ask for it (a hello)
             if self.enabled:
                 self.events.append((self.tick * self.sample_time, f"new host {sender}: disabled"))
             self.enabled = False
             self.command_sequence = 0
+            self.awaiting_hello = True
         elif cmd.sequence <= self.command_sequence:
             self.rejected += 1                          # repeated or older: never applied
             return
@@ -103,6 +106,11 @@ class DriveEmulator:
             self.set_fault(proto.FaultCode.BAD_COMMAND, f"command {current}")
             return
         wants = bool(cmd.flags & proto.ENABLE)
+        if self.awaiting_hello:
+            if wants:
+                wants = False          # a new session's first word may not be "enable"
+            else:
+                self.awaiting_hello = False
         if wants != self.enabled and self.fault == proto.FaultCode.NONE:
             self.enabled = wants
             self.events.append((self.tick * self.sample_time, "enabled" if wants else "disabled"))

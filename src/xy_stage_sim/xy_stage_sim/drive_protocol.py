@@ -83,12 +83,21 @@ def build_command(sequence: int, tick: int, flags: int, current) -> bytes:
 
 
 def _parse(packet, data: bytes):
+    size = STATE_SIZE if packet is StatePacket else COMMAND_SIZE
+    if len(data) != size:
+        raise ProtocolError(f"wrong size: {len(data)} bytes, expected {size}")
     try:
         return packet.parse(data).body.value
     except ChecksumError as exc:
         raise ProtocolError("bad CRC") from exc
     except ConstructError as exc:
         raise ProtocolError(f"malformed packet: {exc.__class__.__name__}") from exc
+
+
+STATE_SIZE = len(build_state(sequence=0, tick=0, drive_id="", flags=0, fault=0, command_sequence=0,
+                             round_trip_us=0, deadline_misses=0, rejected=0, position=[0, 0],
+                             velocity=[0, 0], current=[0, 0]))
+COMMAND_SIZE = len(build_command(0, 0, 0, [0.0, 0.0]))
 
 
 def parse_state(data: bytes):

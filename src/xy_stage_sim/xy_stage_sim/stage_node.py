@@ -35,7 +35,7 @@ from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOIN
                                 STATE_QOS, declare_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim.parameters import AXES, axis_plant, stage_parameter_schema
-from xy_stage_sim.plant import I, V, X, initial_state, measure, plant_step
+from xy_stage_sim.plant import I, V, X, encoder_position, initial_state, measure, plant_step
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
@@ -52,9 +52,11 @@ class RealtimeStats:
         self.started_ns = 0
         self.finished_ns = 0
 
-    def summary(self, sample_time: float) -> dict:
+    def summary(self, sample_time: float, live: bool = False) -> dict:
+        """``live``: latency percentiles of the last 1000 samples (cheap on the 1 kHz path)."""
         wall = max(self.finished_ns - self.started_ns, 1) / 1e9
-        lat = np.array(self.latencies_ns, dtype=float) / 1e3
+        lat = np.array(self.latencies_ns[-1000:] if live else self.latencies_ns,
+                       dtype=float) / 1e3
         answers = max(self.ticks * len(AXES), 1)
         return {
             "ticks": self.ticks,
@@ -88,7 +90,7 @@ class StageNode(Node):
         for a in AXES:   # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
             plant_step(self.plants[a], initial_state(0.0), 0.0, 0.0, 0.0, self.sample_time, 1)
             measure(self.plants[a], initial_state(0.0), 0.0, self.sample_time)
-        self.measured = {a: self.states[a][X] for a in AXES}
+        self.measured = {a: encoder_position(self.plants[a], self.states[a][X]) for a in AXES}
         self.velocity = {a: 0.0 for a in AXES}
         self.applied = {a: 0.0 for a in AXES}
         self.tick = 0
@@ -272,7 +274,9 @@ class StageNode(Node):
         msg.effort = [self.measured_force(a) for a in AXES]
         if self.mode == "realtime":
             self.published_wall_ns[tick] = time.monotonic_ns()
-            self.published_wall_ns.pop(tick - 1000, None)
+            if len(self.published_wall_ns) > 2000:        # ticks may be skipped: sweep
+                for old in [t for t in self.published_wall_ns if t < tick - 1000]:
+                    del self.published_wall_ns[old]
         self.state_pub.publish(msg)
         if tick % self.diag_every == 0:
             self.publish_diagnostics()
@@ -298,13 +302,16 @@ class StageNode(Node):
             values[f"{a}.position_m"] = float(self.states[a][X])
             values[f"{a}.velocity_m_per_s"] = float(self.states[a][V])
         if self.mode == "realtime":
-            values.update({k: v for k, v in self.stats.summary(self.sample_time).items()
+            values.update({k: v for k, v in self.stats.summary(self.sample_time, live=True).items()
                            if v is not None})
         return DiagnosticStatus(level=level, name="xy_stage_sim: stage", message=message,
                                 hardware_id="xy_stage_sim",
                                 values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
+    last_diag_wall_ns = 0
+
     def publish_diagnostics(self) -> None:
+        self.last_diag_wall_ns = time.monotonic_ns()
         msg = DiagnosticArray()
         self.set_stamp(msg.header.stamp, self.tick)
         msg.status = [self.diagnostics()]
@@ -318,6 +325,8 @@ class StageNode(Node):
 
     def on_watchdog(self) -> None:
         now = time.monotonic_ns()
+        if now - self.last_diag_wall_ns > 100_000_000:   # >= 10 Hz even when not ticking
+            self.publish_diagnostics()
         if not self.started:
             if self.enabled and (self.mode == "realtime" or self.ready_to_start()):
                 self.start()
