@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,19 +25,12 @@ from bench_graph import deadline_loop_baseline  # noqa: E402
 from xy_stage_bringup.ros_env import isolate  # noqa: E402
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def contour_runs(work: Path) -> list[str]:
     from xy_stage_bringup.graph import RunOptions, run_graph
     from xy_stage_bringup.presets import load_preset
+    from xy_stage_bringup.udp_fault_proxy import free_udp_port
     preset = load_preset("reference")
-    port = free_port()
+    port = free_udp_port()
     emulator = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
                                  "--port", str(port), "--duration", "60"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

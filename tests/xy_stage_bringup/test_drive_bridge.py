@@ -1,5 +1,4 @@
 """The drive bridge and the networked drive: conformance, a contour, injected faults."""
-import socket
 import subprocess
 import sys
 import time
@@ -10,18 +9,10 @@ import rclpy
 from xy_stage_bringup.conformance import BridgeLink, run_conformance
 from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
-from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy
+from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy, free_udp_port
 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
 
 ERROR = 2
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def start_emulator(port, *extra):
@@ -40,7 +31,7 @@ TIMEOUT = 0.5
 
 @pytest.fixture(scope="module")
 def emulator():
-    port = free_port()
+    port = free_udp_port()
     process = start_emulator(port, "--command-timeout", str(TIMEOUT))
     yield port
     process.terminate()
@@ -79,7 +70,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
     # 2 s at a quarter of the reference speeds: long enough, and slow enough, that one VM
     # stall (up to ~0.3 s here) decides neither the result nor a following-error fault
     preset_path = make_preset(duration=2.0, ramp=0.3, name="two_seconds", speed=0.25)
-    port = free_port()
+    port = free_udp_port()
     process = start_emulator(port, "--preset", str(preset_path), "--contour", "circle",
                              "--command-timeout", str(TIMEOUT))
     try:
@@ -196,7 +187,7 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
     from xy_stage_bringup.bag import read_messages
 
     preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run", speed=0.25)
-    port = free_port()
+    port = free_udp_port()
     process = start_emulator(port, "--preset", str(preset_path), "--contour", "star",
                              "--command-timeout", str(TIMEOUT))
     proxy = UdpFaultProxy(("127.0.0.1", port))

@@ -19,8 +19,7 @@ from afsmc_controller.controller import CONTROLLER_NAMES, control_step, initial_
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
-from xy_stage_sim.plant import (I, V, X, encoder_position, initial_state, measure, plant_step,
-                                saturate)
+from xy_stage_sim.plant import I, V, X, encoder_position, initial_state, measure, step_two_axes
 
 COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
            "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
@@ -65,11 +64,7 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
         row[19] = px
         row[20] = py
         if k + 1 < samples:
-            # cross-coupling sees the force each drive really applies (after its limit)
-            force_x = plant_x.force_constant * saturate(ux, plant_x.current_limit)
-            force_y = plant_y.force_constant * saturate(uy, plant_y.current_limit)
-            plant_step(plant_x, state_x, ux, force_y, t, sample_time, substeps)
-            plant_step(plant_y, state_y, uy, force_x, t, sample_time, substeps)
+            step_two_axes(plant_x, plant_y, state_x, state_y, ux, uy, t, sample_time, substeps)
 
 
 @dataclass

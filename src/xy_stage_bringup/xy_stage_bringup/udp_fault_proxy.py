@@ -12,6 +12,15 @@ import time
 from dataclasses import dataclass
 
 
+def free_udp_port() -> int:
+    """A UDP port on loopback that is free right now."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
 @dataclass
 class Faults:
     drop: float = 0.0          # probability of dropping a datagram

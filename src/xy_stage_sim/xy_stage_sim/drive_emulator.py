@@ -15,7 +15,7 @@ import numpy as np
 
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.parameters import AXES, axis_plant
-from xy_stage_sim.plant import I, X, encoder_position, initial_state, measure, plant_step
+from xy_stage_sim.plant import I, X, encoder_position, initial_state, measure, step_two_axes
 
 
 class DriveEmulator:
@@ -132,10 +132,8 @@ class DriveEmulator:
         active = self.enabled and self.fault == proto.FaultCode.NONE
         self.applied = [c if active else 0.0 for c in self.current]
         t = self.tick * self.sample_time
-        px, py = self.plants["x"], self.plants["y"]
-        ix, iy = self.applied
-        plant_step(px, self.states["x"], ix, py.force_constant * iy, t, self.sample_time, self.substeps)
-        plant_step(py, self.states["y"], iy, px.force_constant * ix, t, self.sample_time, self.substeps)
+        step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
+                      self.applied[0], self.applied[1], t, self.sample_time, self.substeps)
         self.tick += 1
         for a in AXES:
             self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],

@@ -226,3 +226,14 @@ def measure(p, state, previous_measured_position, sample_time):
         position = encoder_position(p, state[X])
         return position, (position - previous_measured_position) / sample_time
     return state[X], state[V]
+
+
+@njit(cache=True)
+def step_two_axes(plant_x, plant_y, state_x, state_y, current_x, current_y, t, sample_time,
+                  substeps):
+    """One sample of the stage: x, then y. Through the cross-coupling hook each axis feels
+    the force the other drive applies, Kt i_q* after its current limit."""
+    force_x = plant_x.force_constant * saturate(current_x, plant_x.current_limit)
+    force_y = plant_y.force_constant * saturate(current_y, plant_y.current_limit)
+    plant_step(plant_x, state_x, current_x, force_y, t, sample_time, substeps)
+    plant_step(plant_y, state_y, current_y, force_x, t, sample_time, substeps)

@@ -35,7 +35,8 @@ from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOIN
                                 STATE_QOS, declare_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim.parameters import AXES, axis_plant, stage_parameter_schema
-from xy_stage_sim.plant import I, V, X, encoder_position, initial_state, measure, plant_step
+from xy_stage_sim.plant import (I, V, X, encoder_position, initial_state, measure,
+                                step_two_axes)
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
@@ -87,9 +88,10 @@ class StageNode(Node):
         self.joint_names = list(p["joint_names"])
         self.plants = {a: axis_plant(p, a) for a in AXES}
         self.states = {a: initial_state(p[f"{a}.initial_position"]) for a in AXES}
-        for a in AXES:   # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
-            plant_step(self.plants[a], initial_state(0.0), 0.0, 0.0, 0.0, self.sample_time, 1)
-            measure(self.plants[a], initial_state(0.0), 0.0, self.sample_time)
+        # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
+        step_two_axes(self.plants["x"], self.plants["y"], initial_state(0.0), initial_state(0.0),
+                      0.0, 0.0, 0.0, self.sample_time, 1)
+        measure(self.plants["x"], initial_state(0.0), 0.0, self.sample_time)
         self.measured = {a: encoder_position(self.plants[a], self.states[a][X]) for a in AXES}
         self.velocity = {a: 0.0 for a in AXES}
         self.applied = {a: 0.0 for a in AXES}
@@ -200,10 +202,8 @@ class StageNode(Node):
         currents = self.currents(commands)
         self.applied = currents
         t = self.tick * self.sample_time
-        px, py = self.plants["x"], self.plants["y"]
-        force_x, force_y = px.force_constant * currents["x"], py.force_constant * currents["y"]
-        plant_step(px, self.states["x"], currents["x"], force_y, t, self.sample_time, self.substeps)
-        plant_step(py, self.states["y"], currents["y"], force_x, t, self.sample_time, self.substeps)
+        step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
+                      currents["x"], currents["y"], t, self.sample_time, self.substeps)
         self.tick += 1
         for a in AXES:
             self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
