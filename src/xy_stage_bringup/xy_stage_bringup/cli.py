@@ -224,6 +224,18 @@ def build_parser() -> argparse.ArgumentParser:
     emu.add_argument("--duration", type=float, default=None, help="stop after this long [s]")
     emu.set_defaults(func=cmd_drive_emulator)
 
+    rep = sub.add_parser("replay", help="republish a recorded bag on its original topics")
+    rep.add_argument("bag", help="a rosbag2 folder, e.g. runs/<run>/bag")
+    rep.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: real speed)")
+    rep.add_argument("--fast", action="store_true", help="as fast as possible")
+    rep.add_argument("--topics", help="comma-separated topics (default: all)")
+    rep.add_argument("--loop", action="store_true", help="start again at the end")
+    rep.add_argument("--domain-id", type=int, default=None)
+    rep.add_argument("--discovery-range", default="LOCALHOST",
+                     choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"))
+    rep.set_defaults(func=lambda a: __import__("xy_stage_bringup.replay",
+                                               fromlist=["cmd_replay"]).cmd_replay(a))
+
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
     conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")
     conf.add_argument("--drive-id", default="xy-emulator",

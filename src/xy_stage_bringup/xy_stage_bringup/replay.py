@@ -1,0 +1,131 @@
+"""Replay a recorded bag on its original topics (raw CDR, the recorded QoS and stamps).
+
+    xystage replay BAG [--rate R | --fast] [--topics /joint_states,/setpoint] [--loop]
+
+Messages go out in the bag's order, paced by their bag timestamps: at real speed
+(``rate`` 1), faster or slower (``rate`` R), or as fast as possible (``rate`` 0; ROS 2 has
+no back-pressure, so a subscriber slower than that loses the oldest messages beyond its
+QoS depth). The recorded ``/clock`` is replayed like any topic, so ``use_sim_time`` tools
+follow it.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from xy_stage_bringup.bag import BagError
+
+
+def message_class(type_name: str):
+    package, kind, name = type_name.split("/")
+    try:
+        module = __import__(f"{package}.{kind}", fromlist=[name])
+        return getattr(module, name)
+    except (ImportError, AttributeError) as exc:
+        raise BagError(f"unknown message type {type_name!r} in the bag: no Python "
+                       f"module provides it here") from exc
+
+
+def qos_of(connection):
+    """The QoS the bag recorded as offered for this topic (else the contract's)."""
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+    from stage_contract import ros
+    from xy_stage_bringup.recorder import QOS_OF_TOPIC
+    offered = getattr(connection.ext, "offered_qos_profiles", None) or []
+    if offered:
+        q = offered[0]
+        return QoSProfile(history=HistoryPolicy(q.history.value), depth=max(int(q.depth), 1),
+                          reliability=ReliabilityPolicy(q.reliability.value),
+                          durability=DurabilityPolicy(q.durability.value))
+    return QOS_OF_TOPIC.get(connection.topic, ros.COMMAND_QOS)
+
+
+def open_bag(path: Path):
+    from rosbags.rosbag2 import Reader
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    try:
+        reader = Reader(path)
+        reader.open()     # rosbags checks the metadata and the storage here
+    except Exception as exc:   # rosbags raises its own errors for every kind of bad bag
+        raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from exc
+    return reader
+
+
+def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
+           node=None, spin=None, stop=lambda: False, wait_for_subscribers: float = 0.0) -> int:
+    """Publish the bag's messages; returns how many were sent. ``node``: the rclpy node to
+    publish from (created by the caller); ``spin(seconds)``: called while waiting;
+    ``wait_for_subscribers``: first wait up to this long until every topic has one."""
+    reader = open_bag(bag)
+    try:
+        connections = [c for c in reader.connections if topics is None or c.topic in topics]
+        missing = sorted(set(topics or []) - {c.topic for c in reader.connections})
+        if missing:
+            raise BagError(f"{bag}: no such topic in the bag: {', '.join(missing)} (it has: "
+                           f"{', '.join(sorted(c.topic for c in reader.connections))})")
+        publishers = {c.id: node.create_publisher(message_class(c.msgtype), c.topic, qos_of(c))
+                      for c in connections}
+        deadline = time.monotonic() + wait_for_subscribers
+        while time.monotonic() < deadline and \
+                any(p.get_subscription_count() == 0 for p in publishers.values()):
+            spin(0.01) if spin is not None else time.sleep(0.01)
+        settle = time.monotonic() + (0.5 if wait_for_subscribers else 0.0)
+        while time.monotonic() < settle:      # discovery completes on the subscriber side too
+            spin(0.01) if spin is not None else time.sleep(0.01)
+        sent = 0
+        while True:
+            first_stamp = None
+            start = time.monotonic()
+            for connection, timestamp, data in reader.messages(connections=connections):
+                if stop():
+                    return sent
+                if first_stamp is None:
+                    first_stamp = timestamp
+                if rate > 0:
+                    due = start + (timestamp - first_stamp) / 1e9 / rate
+                    while time.monotonic() < due:
+                        if spin is not None:
+                            spin(min(0.01, due - time.monotonic()))
+                        else:
+                            time.sleep(max(0.0, min(0.01, due - time.monotonic())))
+                publishers[connection.id].publish(bytes(data))
+                sent += 1
+                if rate <= 0 and spin is not None and sent % 5 == 0:
+                    spin(0.0)        # let subscribers in this process drain (ROS 2 has no
+                                     # back-pressure: a slow subscriber loses old messages)
+            if not loop:
+                return sent
+    finally:
+        reader.close()
+
+
+def cmd_replay(args) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from xy_stage_bringup.ros_env import isolate
+    isolate(args.domain_id, args.discovery_range)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    import signal
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    node = rclpy.create_node("replay")
+    try:
+        selected = [t.strip() for t in args.topics.split(",")] if args.topics else None
+        sent = replay(Path(args.bag), 0.0 if args.fast else args.rate, selected, args.loop,
+                      node=node, stop=lambda: bool(stopping), wait_for_subscribers=1.0)
+        print(f"replayed {sent} messages from {args.bag}")
+        return 0
+    except BagError as exc:
+        import sys
+        print(f"xystage: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+

@@ -1,0 +1,76 @@
+"""Replay: a replayed bag, recorded again, has the original's messages, order and stamps."""
+import sys
+from pathlib import Path
+
+import pytest
+
+from xy_stage_bringup.bag import BagError
+from xy_stage_bringup.graph import RunOptions, run_graph
+from xy_stage_bringup.presets import load_preset
+from xy_stage_bringup.recorder import RecorderNode
+from xy_stage_bringup.replay import replay
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_harness import Harness  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def recorded(short_preset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("original") / "run"
+    summary = run_graph(RunOptions(preset=load_preset(short_preset), contour="four_leaf",
+                                   controller="sat", out=out, rerun=None, progress=False))
+    assert summary["outcome"] == "finished"
+    return out / "bag"
+
+
+def raw_messages(bag):
+    from rosbags.rosbag2 import Reader
+    with Reader(bag) as reader:
+        return [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
+
+
+def test_replayed_bag_has_the_same_messages_order_and_stamps(recorded, tmp_path):
+    h = Harness()
+    try:
+        recorder = h.add(RecorderNode, bag_path=tmp_path / "again")
+        node = h.node("replay")
+        sent = replay(recorded, rate=1.0, node=node, wait_for_subscribers=5.0,
+                      spin=lambda s: h.spin_until(lambda: False, timeout=s))
+        original = raw_messages(recorded)
+        assert sent == len(original)
+        h.spin_until(lambda: sum(recorder.counts.values()) >= sent, timeout=10.0)
+        recorder.close()
+    finally:
+        h.close()
+    again = raw_messages(tmp_path / "again")
+    for topic in {t for t, _, _ in original}:
+        assert [m for m in again if m[0] == topic] == [m for m in original if m[0] == topic], topic
+
+
+def test_real_speed_takes_the_recorded_time(recorded):
+    import time
+    h = Harness()
+    try:
+        node = h.node("replay")
+        start = time.monotonic()
+        sent = replay(recorded, rate=2.0, topics=["/joint_states"], node=node)
+        elapsed = time.monotonic() - start
+    finally:
+        h.close()
+    assert sent == 301
+    assert 0.13 < elapsed < 0.6            # 0.3 s of bag time at twice the speed
+
+
+def test_bad_bags_and_topics_are_named(recorded, tmp_path):
+    h = Harness()
+    try:
+        node = h.node("replay")
+        with pytest.raises(BagError, match="no such bag"):
+            replay(tmp_path / "nothing", node=node)
+        with pytest.raises(BagError, match="no such topic in the bag: /odom"):
+            replay(recorded, topics=["/odom"], node=node)
+        (tmp_path / "empty").mkdir()
+        with pytest.raises(BagError, match="not a readable rosbag2 bag"):
+            replay(tmp_path / "empty", node=node)
+    finally:
+        h.close()
