@@ -1,10 +1,9 @@
 """Controller core against its equations (Eq. 11-25, DESIGN §5.2-5.5)."""
-import math
 
 import numpy as np
 import pytest
 
-from afsmc_controller.controller import (AFSMC, SAT, SGN, AdaptiveState, ControllerParams,
+from afsmc_controller.controller import (AdaptiveState, ControllerParams,
                                          adapt, control_step, eta_delta, initial_adaptive_state,
                                          project_onto_ball)
 from afsmc_controller.fuzzy import fuzzy_basis, switching_basis
