@@ -253,7 +253,9 @@ class Graph:
                        + ", ".join(missing or ["(enable service)"]))
 
     def enable(self, timeout: float = 10.0) -> None:
-        """Servo on. A bridge refuses until its drive has identified itself: ask again."""
+        """Servo on. A bridge refuses until its drive has identified itself: ask again.
+        Done when the answer says so, or when the drive's diagnostics report it enabled
+        (a loaded machine can deliver the answer late)."""
         from std_srvs.srv import SetBool
         deadline = time.monotonic() + timeout
         answer = None
@@ -262,6 +264,8 @@ class Graph:
             while not future.done() and time.monotonic() < deadline:
                 self.spin(0.05)
                 self.check_interrupted()
+                if self.reports_enabled():
+                    return
             answer = future.result() if future.done() else None
             if answer is not None and answer.success:
                 return
@@ -270,6 +274,11 @@ class Graph:
                 self.spin(0.05)
         raise RunError("the drive did not accept the enable request"
                        + (f": {answer.message}" if answer is not None else ""))
+
+    def reports_enabled(self) -> bool:
+        if self.stage is not None:
+            return bool(self.stage.enabled)
+        return self.stage_status.get("enabled") == "True"
 
     def shutdown(self) -> None:
         import rclpy
