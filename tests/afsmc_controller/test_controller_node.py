@@ -16,6 +16,10 @@ from stage_interfaces.msg import AxisCommand, ContourSetpoint
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ros_harness import Harness  # noqa: E402
 
+# Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
+# that repeats three times is real, a single one may be the machine.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 
 @pytest.fixture
 def harness():

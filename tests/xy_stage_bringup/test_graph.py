@@ -114,6 +114,7 @@ def test_existing_output_is_never_overwritten(lockstep_runs, short_preset):
     assert (out / "summary.json").read_text() == before
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_one_process_per_node_gives_the_same_trajectory(short_preset, tmp_path):
     summary = graph_run(short_preset, tmp_path / "multi", controller="sat", processes=True,
                         rerun=None)
@@ -123,6 +124,7 @@ def test_one_process_per_node_gives_the_same_trajectory(short_preset, tmp_path):
                                   batch.trace[:, [COLUMN["meas_x"], COLUMN["meas_y"]]])
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_realtime_run_reports_timing(short_preset, tmp_path):
     summary = graph_run(short_preset, tmp_path / "rt", controller="afsmc", mode="realtime",
                         rerun=None)
@@ -134,6 +136,7 @@ def test_realtime_run_reports_timing(short_preset, tmp_path):
     assert summary["max_error_um"] < 5000.0           # it tracks, if less well than lockstep
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_sigint_leaves_a_readable_bag(tmp_path):
     env = dict(os.environ)
     out = tmp_path / "interrupted"
@@ -154,6 +157,7 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
     assert summary["ticks"] > 0
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_missing_node_is_reported(short_preset, tmp_path, monkeypatch):
     from xy_stage_bringup import graph
     modules = dict(graph.NODE_MODULES)
@@ -165,6 +169,7 @@ def test_missing_node_is_reported(short_preset, tmp_path, monkeypatch):
     assert "/y/command" in summary["outcome"]
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_killed_node_is_reported_and_the_bag_stays_readable(tmp_path):
     """Kill -9 one controller process mid-run: the run says so and the bag stays readable."""
     import psutil

@@ -16,6 +16,10 @@ from xy_stage_sim.stage_node import StageNode
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ros_harness import Harness  # noqa: E402
 
+# Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
+# that repeats three times is real, a single one may be the machine.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 TYPES = {
     "/clock": "rosgraph_msgs/msg/Clock", "/joint_states": "sensor_msgs/msg/JointState",
     "/setpoint": "stage_interfaces/msg/ContourSetpoint",

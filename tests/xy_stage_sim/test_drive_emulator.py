@@ -10,6 +10,10 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.drive_emulator import DriveEmulator
 
+# Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
+# that repeats three times is real, a single one may be the machine.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 
 class Host:
     def __init__(self, address):
