@@ -7,29 +7,26 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from stage_contract.schema import check_value
 
+
+def reliable(depth: int, durability=DurabilityPolicy.VOLATILE) -> QoSProfile:
+    """Reliable, keep-last ``depth``: every profile of the graph is one of these."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
 # Lockstep needs every message: reliable, and a history deep enough for the planner's
 # look-ahead window. State and commands are volatile (a late joiner gets the next tick);
 # setpoints are transient-local so a controller or recorder that joins late still gets
 # the window that was streamed before it matched.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = reliable(100)
 # A node that acts on the state (controllers, planner) wants the newest one: in lockstep only
 # one state is ever outstanding, and in real time a state it could not answer in time is
 # worth nothing, so a backlog after a stall is dropped instead of answered late.
-LATEST_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = STATE_QOS
-SETPOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+LATEST_STATE_QOS = reliable(1)
+COMMAND_QOS = reliable(100)
+SETPOINT_QOS = reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = reliable(100)
+DIAGNOSTICS_QOS = reliable(100)
 
 
 def descriptor(name: str, spec: dict) -> ParameterDescriptor:
