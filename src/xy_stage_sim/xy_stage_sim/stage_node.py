@@ -8,9 +8,9 @@ converts messages, keeps time and watches for faults.
 Lockstep: the stage owns time. It publishes ``/clock`` and the state of tick k, waits until
 every axis has answered tick k, holds the commands for one sample and publishes tick k+1.
 Realtime: ticks on absolute wall-clock deadlines (served by the spinning thread, see
-``service``); at deadline k+1 it applies the
-command that answered tick k (or, if none arrived in time, the newest one: counted late or
-missing) over [t_k, t_k+1] and publishes tick k+1.
+``service``); at deadline k+1 it applies the command that answered tick k (or, if none
+arrived in time, the newest one: counted late or missing) over [t_k, t_k+1] and publishes
+tick k+1.
 
 Faults (travel limit, following error, command timeout, NaN/inf or out-of-range command)
 zero the current until ``/stage/reset``; the plant keeps integrating, so the axes stop
@@ -106,7 +106,7 @@ class StageNode(Node):
         self.setpoints: dict[int, tuple[float, float]] = {}
         self.last_progress_ns = time.monotonic_ns()
         self.stats = RealtimeStats()
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()      # callbacks stay safe under a multi-threaded executor
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
 
         self.clock_msg = Clock()
