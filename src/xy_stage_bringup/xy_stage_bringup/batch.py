@@ -19,7 +19,8 @@ from afsmc_controller.controller import CONTROLLER_NAMES, control_step, initial_
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
-from xy_stage_sim.plant import I, V, X, encoder_position, initial_state, measure, step_two_axes
+from xy_stage_sim.plant import (I, V, X, AxisPlant, encoder_position, initial_state, measure,
+                                step_two_axes)
 
 COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
            "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
@@ -81,21 +82,47 @@ class CaseResult:
         return self.trace[:, COLUMN[name]]
 
 
-def run_case(preset: Preset, contour: str, controller: str) -> CaseResult:
-    """Simulate one contour with one controller law on both axes."""
+def simulate_reference(preset: Preset, reference: np.ndarray, controller: str,
+                       plant_x: AxisPlant | None = None, plant_y: AxisPlant | None = None
+                       ) -> np.ndarray:
+    """Run ``reference`` ((n+1, 6): y_m, y_m', y_m'' of x and y at t_k) through one
+    controller law on both axes; returns the trace (n+1, len(COLUMNS)).
+
+    The plants default to the preset's; pass others (``AxisPlant._replace``) for a
+    what-if, e.g. a robustness sweep. The controllers always come from the preset.
+    """
+    plant_x = preset.plant("x") if plant_x is None else plant_x
+    plant_y = preset.plant("y") if plant_y is None else plant_y
+    ctrl_x, ctrl_y = preset.controller("x", controller), preset.controller("y", controller)
+    state_x, state_y = initial_state(reference[0, 0]), initial_state(reference[0, 1])
+    trace = np.zeros((reference.shape[0], len(COLUMNS)))
+    simulate(plant_x, plant_y, ctrl_x, ctrl_y, initial_adaptive_state(ctrl_x),
+             initial_adaptive_state(ctrl_y), state_x, state_y,
+             np.ascontiguousarray(reference, dtype=np.float64), preset.sample_time,
+             preset.substeps, trace)
+    return trace
+
+
+def trace_metrics(trace: np.ndarray, sample_time: float, contour=None) -> dict:
+    """The metrics of ``tracking_metrics`` for a trace of ``COLUMNS``."""
+    return tracking_metrics(trace[:, 1:3], trace[:, 3:5], trace[:, 9:11], sample_time, contour)
+
+
+def contour_reference(preset: Preset, contour: str) -> tuple[np.ndarray, object]:
+    """The sampled reference (n+1, 6) of one contour of the preset, and the contour."""
     path = preset.contour(contour)
     ts = preset.sample_time
     samples = int(round(path.duration / ts)) + 1
-    reference = path.sample(np.arange(samples) * ts)
-    plant_x, plant_y = preset.plant("x"), preset.plant("y")
-    ctrl_x, ctrl_y = preset.controller("x", controller), preset.controller("y", controller)
-    state_x, state_y = initial_state(reference[0, 0]), initial_state(reference[0, 1])
-    trace = np.zeros((samples, len(COLUMNS)))
-    simulate(plant_x, plant_y, ctrl_x, ctrl_y, initial_adaptive_state(ctrl_x),
-             initial_adaptive_state(ctrl_y), state_x, state_y, reference, ts,
-             preset.substeps, trace)
-    metrics = tracking_metrics(trace[:, 1:3], trace[:, 3:5], trace[:, 9:11], ts, path)
-    return CaseResult(preset.name, contour, controller, trace, metrics)
+    return path.sample(np.arange(samples) * ts), path
+
+
+def run_case(preset: Preset, contour: str, controller: str,
+             plant_x: AxisPlant | None = None, plant_y: AxisPlant | None = None) -> CaseResult:
+    """Simulate one contour with one controller law on both axes."""
+    reference, path = contour_reference(preset, contour)
+    trace = simulate_reference(preset, reference, controller, plant_x, plant_y)
+    return CaseResult(preset.name, contour, controller, trace,
+                      trace_metrics(trace, preset.sample_time, path))
 
 
 def run_batch(preset: Preset, contours=CONTOUR_NAMES, controllers=CONTROLLER_NAMES,
