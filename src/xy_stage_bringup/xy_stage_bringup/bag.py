@@ -76,11 +76,152 @@ class BagError(RuntimeError):
     """A bag that is missing, unreadable or lacks what a run needs."""
 
 
+class BagReader:
+    """Read a rosbag2 bag written by this project or by other tools.
+
+    ``path`` is a rosbag2 folder (``metadata.yaml`` plus storage), a folder that holds
+    one ``.mcap`` file but no ``metadata.yaml`` (a recorder that was killed before it
+    could close the bag), or an ``.mcap`` file. A folder with metadata is read with
+    rosbags; if its MCAP file is cut short, or there is no metadata, the MCAP file is
+    read record by record up to its last complete chunk (``truncated`` is then True and
+    ``note`` says what was lost). ``connections`` are rosbags ``Connection`` tuples either
+    way, and ``messages()`` yields (connection, timestamp_ns, raw CDR) in timestamp order.
+    """
+
+    def __init__(self, path: Path):
+        from rosbags.rosbag2 import Reader
+        self.path = Path(path)
+        self.truncated = False
+        self.note = ""
+        self._reader = None
+        self._recovered: list | None = None
+        if not self.path.exists():
+            raise BagError(f"{self.path}: no such bag")
+        mcap_file = self._mcap_file()
+        if self.path.is_dir() and (self.path / "metadata.yaml").is_file():
+            try:
+                reader = Reader(self.path)
+                reader.open()      # rosbags checks the metadata and the storage here
+                self._reader = reader
+                self.connections = list(reader.connections)
+                return
+            except Exception as exc:   # rosbags raises its own error for every bad bag
+                if mcap_file is None:
+                    raise BagError(f"{self.path}: not a readable rosbag2 bag: {exc}") from exc
+                self.note = f"rosbags could not open it ({exc}); "
+        elif mcap_file is None:
+            raise BagError(f"{self.path}: not a readable rosbag2 bag: no metadata.yaml and no .mcap file")
+        elif self.path.is_dir():
+            self.note = "no metadata.yaml; "
+        self._recover(mcap_file)
+
+    def _mcap_file(self) -> Path | None:
+        if self.path.is_file():
+            return self.path if self.path.suffix == ".mcap" else None
+        files = sorted(self.path.glob("*.mcap"))
+        if len(files) > 1:
+            raise BagError(f"{self.path}: more than one .mcap file and no usable metadata.yaml: "
+                           f"{', '.join(f.name for f in files)}")
+        return files[0] if files else None
+
+    def _recover(self, mcap_file: Path) -> None:
+        """Read ``mcap_file`` sequentially, keeping every complete chunk."""
+        from mcap.exceptions import McapError
+        from mcap.records import Channel, Message, Schema
+        from mcap.stream_reader import StreamReader
+        from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
+                                        MessageDefinitionFormat)
+        from rosbags.rosbag2.metadata import parse_qos
+
+        schemas, connections, messages = {}, {}, []
+        complete = False
+        try:
+            with open(mcap_file, "rb") as f:
+                for record in StreamReader(f, validate_crcs=True).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        schema = schemas.get(record.schema_id)
+                        qos = record.metadata.get("offered_qos_profiles", "")
+                        connections[record.id] = Connection(
+                            record.id, record.topic, schema.name if schema else "",
+                            MessageDefinition(MessageDefinitionFormat.MSG,
+                                              schema.data.decode() if schema else ""),
+                            "", 0, ConnectionExtRosbag2(record.message_encoding,
+                                                        parse_qos(qos) if qos else []), None)
+                    elif isinstance(record, Message):
+                        messages.append((record.log_time, record.channel_id, record.data))
+            complete = True
+        except (McapError, EOFError, ValueError, OSError) as exc:
+            lost = f"{type(exc).__name__}: {exc}".rstrip(": ")
+            self.note += f"read up to its last complete chunk ({lost})"
+        if not connections:
+            raise BagError(f"{self.path}: no complete MCAP chunk to read ({self.note.rstrip('; ')})")
+        self.truncated = not complete
+        if complete:
+            self.note += "read the MCAP file directly"
+        messages.sort(key=lambda m: m[0])     # stable: the order rosbags gives
+        self.connections = list(connections.values())
+        self._recovered = messages
+
+    def messages(self, connections=None):
+        """(connection, timestamp_ns, raw CDR bytes) of ``connections`` (default: all)."""
+        wanted = self.connections if connections is None else connections
+        if self._reader is not None:
+            yield from self._reader.messages(connections=wanted)
+            return
+        by_id = {c.id: c for c in wanted}
+        for timestamp, channel, data in self._recovered:
+            connection = by_id.get(channel)
+            if connection is not None:
+                yield connection, timestamp, data
+
+    def topic_types(self) -> dict[str, str]:
+        return {c.topic: c.msgtype for c in self.connections}
+
+    def require(self, needed: dict[str, str], purpose: str) -> None:
+        """Raise a BagError naming every topic in ``needed`` ({topic: type}) that the bag
+        lacks or records with another type."""
+        have = self.topic_types()
+        missing = [t for t in needed if t not in have]
+        wrong = [f"{t} is {have[t]}, expected {kind}" for t, kind in needed.items()
+                 if t in have and have[t] != kind]
+        if missing or wrong:
+            parts = ([f"missing topic(s) {', '.join(missing)}"] if missing else []) + wrong
+            raise BagError(f"{self.path}: cannot be used for {purpose}: {'; '.join(parts)} "
+                           f"(the bag has: {', '.join(f'{t} [{k}]' for t, k in sorted(have.items())) or 'no topics'})")
+
+    def close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def deserializer(connection):
+    """A function raw CDR -> message for ``connection``; types the typestore does not know
+    are registered from the definition the bag carries, else a BagError names the type."""
+    store = typestore()
+    if connection.msgtype not in store.types:
+        text = getattr(connection.msgdef, "data", "") or ""
+        try:
+            store.register(get_types_from_msg(text, connection.msgtype))
+        except Exception as exc:
+            raise BagError(f"topic {connection.topic}: unknown message type "
+                           f"{connection.msgtype!r} and no usable definition in the bag "
+                           f"({exc})") from exc
+    return lambda data: store.deserialize_cdr(data, connection.msgtype)
+
+
 def read_messages(path: Path, wanted: set[str] | None = None):
     """Yield (topic, timestamp_ns, message) from a bag, deserialised with the typestore."""
-    from rosbags.rosbag2 import Reader
-    store = typestore()
-    with Reader(path) as reader:
+    with BagReader(path) as reader:
         connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        for connection, timestamp, data in reader.messages(connections=connections):
-            yield connection.topic, timestamp, store.deserialize_cdr(data, connection.msgtype)
+        decode = {c.id: deserializer(c) for c in connections}
+        for connection, timestamp, data in reader.messages(connections):
+            yield connection.topic, timestamp, decode[connection.id](data)

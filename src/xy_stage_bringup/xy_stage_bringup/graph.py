@@ -21,13 +21,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import yaml
 
 from stage_contract import topics
-from xy_stage_bringup.bag import BagError, read_messages
-from xy_stage_bringup.metrics import tracking_metrics
-from xy_stage_bringup.presets import Preset
+from xy_stage_bringup.bag import BagError, BagReader
+from xy_stage_bringup.presets import Preset, write_parameter_file
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args)
     "/stage": ("xy_stage_sim.stage_node", []),     # or the drive bridge (BRIDGE_MODULE)
@@ -96,27 +93,6 @@ def resolved_parameters(opts: RunOptions) -> dict:
                            "state_timeout": opts.drive_timeout,
                            "force_constant": stage["x.force_constant"]}
     return nodes
-
-
-def write_parameter_file(path: Path, nodes: dict) -> None:
-    document = {}
-    for node, values in nodes.items():
-        tree: dict = {}
-        for name, value in values.items():
-            *parents, leaf = name.split(".")
-            branch = tree
-            for parent in parents:
-                branch = branch.setdefault(parent, {})
-            branch[leaf] = list(value) if isinstance(value, tuple) else value
-        document[node] = {"ros__parameters": tree}
-    class Dumper(yaml.SafeDumper):
-        pass
-
-    # quote every string value: rcl's parser reads a bare y or n as a bool
-    Dumper.add_representer(str, lambda d, v: d.represent_scalar("tag:yaml.org,2002:str", v,
-                                                                 style='"'))
-    path.write_text("# resolved parameters of this run (ROS 2 parameter file)\n"
-                    + yaml.dump(document, Dumper=Dumper, sort_keys=False))
 
 
 class Graph:
@@ -433,36 +409,13 @@ def _number(text: str):
 
 
 def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
-    """ATE, TESD, TV, HF and contour error of a run, from its bag.
+    """ATE, TESD, TV, HF and contour error of a run, from its bag (see ``runs``)."""
+    from xy_stage_bringup.batch import trace_metrics
+    from xy_stage_bringup.runs import trace_from_bag
 
-    Every message is keyed by its tick (stamp / Ts); the metrics use the ticks from the
-    planner's first setpoint on that have both a state and a setpoint. A tick an axis did
-    not answer holds that axis's previous command, as the drive does.
-    """
-    ts_ns = topics.seconds_to_ns(opts.preset.sample_time)
-    positions, setpoints, currents = {}, {}, {"x": {}, "y": {}}
-    wanted = {topics.JOINT_STATES, topics.SETPOINT, *(topics.command_topic(a) for a in topics.AXES)}
-    for topic, _, msg in read_messages(bag_path, wanted):
-        if topic == topics.JOINT_STATES:
-            tick = topics.tick_of(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
-                                  ts_ns)
-            positions[tick] = (msg.position[0], msg.position[1])
-        elif topic == topics.SETPOINT:
-            setpoints[int(msg.tick)] = (msg.x, msg.y)
-        else:
-            currents[topic.split("/")[1]][int(msg.tick)] = msg.current
-    ticks = [k for k in sorted(positions) if k in setpoints]
-    if len(ticks) < 2:
-        raise BagError(f"{bag_path}: fewer than two ticks with both a state and a setpoint")
-    reference = np.array([setpoints[k] for k in ticks])
-    actual = np.array([positions[k] for k in ticks])
-    current = np.zeros((len(ticks), 2))
-    for j, axis in enumerate(topics.AXES):
-        held = 0.0
-        for i, k in enumerate(ticks):
-            held = currents[axis].get(k, held)
-            current[i, j] = held
-    contour = opts.preset.contour(opts.contour)
-    metrics = tracking_metrics(reference, actual, current, opts.preset.sample_time, contour)
-    metrics["ticks"] = len(ticks) - 1
+    with BagReader(bag_path) as reader:
+        recorded = trace_from_bag(reader, opts.preset.sample_time)
+    metrics = trace_metrics(recorded.trace, opts.preset.sample_time,
+                            opts.preset.contour(opts.contour))
+    metrics["ticks"] = len(recorded.ticks) - 1
     return metrics

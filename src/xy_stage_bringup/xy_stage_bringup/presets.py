@@ -165,3 +165,25 @@ def load_preset(name_or_path: str | Path) -> Preset:
     if len(set(times.values())) != 1:
         raise PresetError(f"{source}: sample_time differs between nodes: {times}")
     return Preset(path.stem, path, nodes)
+
+
+def write_parameter_file(path: Path, nodes: dict) -> None:
+    """Write resolved node parameters ({node: {flat.name: value}}) as a ROS 2 parameter file."""
+    document = {}
+    for node, values in nodes.items():
+        tree: dict = {}
+        for name, value in values.items():
+            *parents, leaf = name.split(".")
+            branch = tree
+            for parent in parents:
+                branch = branch.setdefault(parent, {})
+            branch[leaf] = list(value) if isinstance(value, tuple) else value
+        document[node] = {"ros__parameters": tree}
+    class Dumper(yaml.SafeDumper):
+        pass
+
+    # quote every string value: rcl's parser reads a bare y or n as a bool
+    Dumper.add_representer(str, lambda d, v: d.represent_scalar("tag:yaml.org,2002:str", v,
+                                                                 style='"'))
+    path.write_text("# resolved parameters of this run (ROS 2 parameter file)\n"
+                    + yaml.dump(document, Dumper=Dumper, sort_keys=False))

@@ -10,10 +10,11 @@ follow it.
 """
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
-from xy_stage_bringup.bag import BagError
+from xy_stage_bringup.bag import BagError, BagReader
 
 
 def message_class(type_name: str):
@@ -41,25 +42,14 @@ def qos_of(connection):
     return QOS_OF_TOPIC.get(connection.topic, ros.COMMAND_QOS)
 
 
-def open_bag(path: Path):
-    from rosbags.rosbag2 import Reader
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such bag")
-    try:
-        reader = Reader(path)
-        reader.open()     # rosbags checks the metadata and the storage here
-    except Exception as exc:   # rosbags raises its own errors for every kind of bad bag
-        raise BagError(f"{path}: not a readable rosbag2 bag: {exc}") from exc
-    return reader
-
-
 def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
            node=None, spin=None, stop=lambda: False, wait_for_subscribers: float = 0.0) -> int:
     """Publish the bag's messages; returns how many were sent. ``node``: the rclpy node to
     publish from (created by the caller); ``spin(seconds)``: called while waiting;
     ``wait_for_subscribers``: first wait up to this long until every topic has one."""
-    reader = open_bag(bag)
+    reader = BagReader(bag)
+    if reader.truncated:
+        print(f"xystage replay: warning: {bag}: {reader.note}", file=sys.stderr)
     try:
         connections = [c for c in reader.connections if topics is None or c.topic in topics]
         missing = sorted(set(topics or []) - {c.topic for c in reader.connections})

@@ -1,0 +1,223 @@
+"""Runs as data: a run folder, a bag or a batch case, as one trace in the batch layout.
+
+Everything that looks at finished runs (``xystage report``, re-simulation, the graph's
+own summary) goes through here, so a recorded run and a batch case are read into the
+same columns (``batch.COLUMNS``) and measured by the same ``trace_metrics``. No ROS.
+
+A bag's messages are keyed by their tick (stamp / Ts). The trace holds the ticks from
+the planner's first setpoint on that have both a state and a setpoint; a tick an axis did
+not answer holds that axis's previous command, as the drive does. Signals a source did
+not record are NaN.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stage_contract import topics
+from xy_stage_bringup.bag import BagError, BagReader, deserializer
+from xy_stage_bringup.batch import COLUMN, COLUMNS, CaseResult, trace_metrics
+from xy_stage_bringup.presets import Preset, PresetError, load_preset
+
+STATE_TYPE = "sensor_msgs/msg/JointState"
+SETPOINT_TYPE = "stage_interfaces/msg/ContourSetpoint"
+COMMAND_TYPE = "stage_interfaces/msg/AxisCommand"
+CONTROLLER_STATE_TYPE = "stage_interfaces/msg/ControllerState"
+CONTOUR_MATCH_TOLERANCE = 1e-9     # [m]: the preset's contour is the recorded one
+
+
+@dataclass
+class Run:
+    """One run ready for a report: what ran, under which parameters, and its trace."""
+
+    label: str              # e.g. "star / afsmc (lockstep)"
+    source: str             # the run folder, the bag, or "batch"
+    kind: str               # lockstep, realtime, resim or batch
+    preset: Preset          # the parameters it ran with
+    contour: str
+    controller: str
+    trace: np.ndarray       # (n+1, len(COLUMNS)); NaN where the source has no signal
+    metrics: dict
+    note: str = ""          # what the reader had to assume or recover
+
+    def column(self, name: str) -> np.ndarray:
+        return self.trace[:, COLUMN[name]]
+
+
+@dataclass
+class BagTrace:
+    trace: np.ndarray
+    ticks: np.ndarray       # the tick of every row
+    contour: str            # from the setpoints ('' if they do not say)
+    controller: str         # from the controller states ('' if not recorded)
+    sample_time: float
+
+
+def _stamp_ns(header) -> int:
+    return topics.stamp_to_ns(header.stamp.sec, header.stamp.nanosec)
+
+
+def infer_sample_time(reader: BagReader) -> float:
+    """Ts from the setpoints: stamp = tick Ts for every tick (lockstep and realtime)."""
+    connections = [c for c in reader.connections if c.topic == topics.SETPOINT]
+    if not connections:
+        raise BagError(f"{reader.path}: no {topics.SETPOINT} topic to read the sample time from")
+    decode = deserializer(connections[0])
+    for _, _, data in reader.messages(connections):
+        msg = decode(data)
+        if msg.tick > 0:
+            return round(_stamp_ns(msg.header) / int(msg.tick)) / 1e9
+    raise BagError(f"{reader.path}: the setpoints do not give the sample time (no tick > 0)")
+
+
+def trace_from_bag(reader: BagReader, sample_time: float,
+                   force_constants: tuple[float, float] | None = None) -> BagTrace:
+    """The recorded run as a trace of ``COLUMNS`` (see the module docstring)."""
+    needed = {topics.JOINT_STATES: STATE_TYPE, topics.SETPOINT: SETPOINT_TYPE,
+              **{topics.command_topic(a): COMMAND_TYPE for a in topics.AXES}}
+    reader.require(needed, "a report or metrics")
+    optional = {topics.controller_state_topic(a): CONTROLLER_STATE_TYPE for a in topics.AXES}
+    types = reader.topic_types()
+    wanted = set(needed) | {t for t, k in optional.items() if types.get(t) == k}
+    connections = [c for c in reader.connections if c.topic in wanted]
+    decode = {c.id: deserializer(c) for c in connections}
+    ts_ns = topics.seconds_to_ns(sample_time)
+    states, setpoints = {}, {}
+    commands = {a: {} for a in topics.AXES}
+    internals = {a: {} for a in topics.AXES}
+    contour = controller = ""
+    for connection, _, data in reader.messages(connections):
+        msg = decode[connection.id](data)
+        topic = connection.topic
+        if topic == topics.JOINT_STATES:
+            states[topics.tick_of(_stamp_ns(msg.header), ts_ns)] = msg
+        elif topic == topics.SETPOINT:
+            setpoints[int(msg.tick)] = msg
+            contour = contour or msg.contour
+        elif topic in optional:
+            internals[topic.split("/")[1]][int(msg.tick)] = msg
+            controller = controller or msg.controller
+        else:
+            commands[topic.split("/")[1]][int(msg.tick)] = msg.current
+    ticks = [k for k in sorted(states) if k in setpoints]
+    if len(ticks) < 2:
+        raise BagError(f"{reader.path}: fewer than two ticks with both a state and a setpoint")
+    trace = np.full((len(ticks), len(COLUMNS)), np.nan)
+    trace[:, COLUMN["t"]] = (np.array(ticks) - ticks[0]) * sample_time
+    for i, k in enumerate(ticks):
+        state, setpoint = states[k], setpoints[k]
+        trace[i, COLUMN["ref_x"]], trace[i, COLUMN["ref_y"]] = setpoint.x, setpoint.y
+        trace[i, [COLUMN["x"], COLUMN["y"]]] = state.position[:2]      # measured positions
+        trace[i, [COLUMN["meas_x"], COLUMN["meas_y"]]] = state.position[:2]
+        trace[i, [COLUMN["vx"], COLUMN["vy"]]] = state.velocity[:2]
+        if force_constants is not None and len(state.effort) >= 2:
+            trace[i, COLUMN["iq_x"]] = state.effort[0] / force_constants[0]
+            trace[i, COLUMN["iq_y"]] = state.effort[1] / force_constants[1]
+    for axis in topics.AXES:
+        held = 0.0
+        u = trace[:, COLUMN[f"u_{axis}"]]
+        for i, k in enumerate(ticks):
+            held = commands[axis].get(k, held)
+            u[i] = held
+            internal = internals[axis].get(k)
+            if internal is not None:
+                trace[i, COLUMN[f"s_{axis}"]] = internal.s
+                trace[i, COLUMN[f"f_hat_{axis}"]] = internal.f_hat
+                trace[i, COLUMN[f"g_hat_{axis}"]] = internal.g_hat
+                trace[i, COLUMN[f"u_p_{axis}"]] = internal.u_switch
+    return BagTrace(trace, np.array(ticks), contour, controller, sample_time)
+
+
+def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> bool:
+    """True if the preset's contour ``name`` is the path the setpoints followed."""
+    try:
+        path = preset.contour(name)
+    except Exception:
+        return False
+    t = bag_trace.trace[:, COLUMN["t"]]
+    expected = path.sample(t)[:, :2]
+    recorded = bag_trace.trace[:, [COLUMN["ref_x"], COLUMN["ref_y"]]]
+    return bool(np.max(np.abs(expected - recorded)) <= CONTOUR_MATCH_TOLERANCE)
+
+
+def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
+    """The metrics of a recorded trace; the contour error only if the preset's contour is
+    the one recorded (else a note says why it is missing)."""
+    contour, note = None, ""
+    if bag_trace.contour and recorded_contour_matches(preset, bag_trace.contour, bag_trace):
+        contour = preset.contour(bag_trace.contour)
+    else:
+        note = (f"contour error left out: the {preset.name} preset's "
+                f"{bag_trace.contour or 'unnamed'} contour is not the path in the bag")
+    metrics = trace_metrics(bag_trace.trace, bag_trace.sample_time, contour)
+    metrics["ticks"] = len(bag_trace.ticks) - 1
+    return metrics, note
+
+
+def run_folder_preset(folder: Path, summary: dict) -> tuple[Preset, str]:
+    """The preset a run folder ran with: its params.yaml, else its preset by name."""
+    name = summary.get("preset", folder.name)
+    params = folder / "params.yaml"
+    if params.is_file():
+        try:
+            return dataclasses.replace(load_preset(params), name=name), ""
+        except PresetError as exc:     # e.g. a drive-bridge run: /stage holds the bridge's
+            problem = str(exc)
+    else:
+        problem = "no params.yaml"
+    try:
+        return load_preset(name), f"parameters from preset {name!r} ({problem})"
+    except PresetError as exc:
+        raise BagError(f"{folder}: cannot tell the run's parameters: {problem}; {exc}") from exc
+
+
+def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run:
+    """A run folder (``summary.json``, ``params.yaml``, ``bag/``) or a bare bag as a Run.
+
+    For a bare bag the parameters come from ``preset`` (default: reference); its sample
+    time must be the bag's.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such run folder or bag")
+    summary_file = path / "summary.json"
+    notes = []
+    if summary_file.is_file():
+        summary = json.loads(summary_file.read_text())
+        bag_path = path / "bag"
+        if preset is None:
+            run_preset, note = run_folder_preset(path, summary)
+            notes.append(note)
+        else:
+            run_preset = preset if isinstance(preset, Preset) else load_preset(preset)
+        kind = summary.get("mode", "run")
+    else:
+        summary, bag_path, kind = {}, path, "bag"
+        run_preset = preset if isinstance(preset, Preset) else load_preset(preset or "reference")
+        if preset is None:
+            notes.append("parameters assumed from the reference preset (give --preset)")
+    with BagReader(bag_path) as reader:
+        if reader.note:
+            notes.append(reader.note)
+        ts = infer_sample_time(reader)
+        if abs(ts - run_preset.sample_time) > 1e-12:
+            raise BagError(f"{bag_path}: recorded at Ts = {ts * 1e3:g} ms but the "
+                           f"{run_preset.name} preset has Ts = {run_preset.sample_time * 1e3:g} ms")
+        kts = (run_preset.plant("x").force_constant, run_preset.plant("y").force_constant)
+        bag_trace = trace_from_bag(reader, ts, kts)
+    metrics, note = bag_run_metrics(bag_trace, run_preset)
+    notes.append(note)
+    contour = summary.get("contour") or bag_trace.contour or "unknown"
+    controller = summary.get("controller") or bag_trace.controller or "unknown"
+    return Run(f"{contour} / {controller} ({kind})", str(path), kind, run_preset, contour,
+               controller, bag_trace.trace, metrics, "; ".join(n for n in notes if n))
+
+
+def run_of_case(case: CaseResult, preset: Preset) -> Run:
+    """A batch case as a Run."""
+    return Run(f"{case.contour} / {case.controller} (batch)", "batch", "batch", preset,
+               case.contour, case.controller, case.trace, case.metrics)
