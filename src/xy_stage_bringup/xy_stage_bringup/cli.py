@@ -4,6 +4,8 @@
     xystage run --preset reference --contour star --controller afsmc [--mode lockstep|realtime]
                 [--out DIR] [--processes] [--rerun file|none|spawn|URL] [--domain-id N]
     xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator
+    xystage replay BAG [--rate R | --fast] [--topics T1,T2] [--loop]
+    xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|afsmc] [--out DIR]
     xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
     xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
     xystage presets
@@ -235,6 +237,20 @@ def build_parser() -> argparse.ArgumentParser:
                      choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"))
     rep.set_defaults(func=lambda a: __import__("xy_stage_bringup.replay",
                                                fromlist=["cmd_replay"]).cmd_replay(a))
+
+    resim = sub.add_parser("resim", help="re-simulate a recorded run's setpoints with another "
+                                         "controller or preset (a what-if), as a new run folder")
+    resim.add_argument("source", help="a run folder (runs/<run>) or a bag")
+    resim.add_argument("--preset", default=None,
+                       help="preset name or parameter file (default: the run's own "
+                            "params.yaml; for a bare bag, reference)")
+    resim.add_argument("--controller", default=None, choices=CONTROLLER_NAMES,
+                       help="controller law (default: the one the run used)")
+    resim.add_argument("--out", help="new run folder (must not exist; default runs/<time>-...-resim)")
+    resim.add_argument("--rerun", default="file", choices=("file", "none"),
+                       help="write recording.rrd (default) or not")
+    resim.set_defaults(func=lambda a: __import__("xy_stage_bringup.resim",
+                                                 fromlist=["cmd_resim"]).cmd_resim(a))
 
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
     conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")
