@@ -6,6 +6,7 @@
     xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator
     xystage replay BAG [--rate R | --fast] [--topics T1,T2] [--loop]
     xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|afsmc] [--out DIR]
+    xystage report RUN_OR_BAG... [--out DIR] | xystage report --batch PRESET [--out DIR]
     xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
     xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
     xystage presets
@@ -251,6 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="write recording.rrd (default) or not")
     resim.set_defaults(func=lambda a: __import__("xy_stage_bringup.resim",
                                                  fromlist=["cmd_resim"]).cmd_resim(a))
+
+    from xy_stage_bringup.report import add_report_parser
+    add_report_parser(sub, CONTOUR_NAMES, CONTROLLER_NAMES, _names)
 
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
     conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")
