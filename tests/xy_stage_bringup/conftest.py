@@ -30,3 +30,14 @@ def short_preset(tmp_path_factory):
 def make_preset(tmp_path):
     """``make_preset(duration=..., ramp=..., name=...)``: a scaled reference preset file."""
     return lambda **kwargs: write_short_preset(tmp_path, **kwargs)
+
+
+@pytest.fixture(scope="session")
+def lockstep_run(short_preset, tmp_path_factory):
+    """One recorded lockstep graph run (short circle, FSMC-sat): its run folder."""
+    from xy_stage_bringup.graph import RunOptions, run_graph
+    out = tmp_path_factory.mktemp("lockstep") / "run"
+    summary = run_graph(RunOptions(preset=load_preset(short_preset), contour="circle",
+                                   controller="sat", out=out, rerun=None, progress=False))
+    assert summary["outcome"] == "finished", summary
+    return out

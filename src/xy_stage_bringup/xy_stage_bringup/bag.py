@@ -210,6 +210,8 @@ def deserializer(connection):
     if connection.msgtype not in store.types:
         text = getattr(connection.msgdef, "data", "") or ""
         try:
+            if not text.strip():
+                raise ValueError("the bag carries no message definition")
             store.register(get_types_from_msg(text, connection.msgtype))
         except Exception as exc:
             raise BagError(f"topic {connection.topic}: unknown message type "
