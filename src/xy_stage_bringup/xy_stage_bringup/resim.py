@@ -84,6 +84,16 @@ def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -
     return trace[:, COLUMN[f"v{axis}"]]
 
 
+def carried_current(trace: np.ndarray, axis: str, plant) -> np.ndarray:
+    """The current the stage reports at t_k (JointState effort / Kt): the PMSM's i_q, or
+    for an ideal current source the command held since t_(k-1), clipped to the drive's
+    limit (0 before the first)."""
+    if plant.current_loop:
+        return trace[:, COLUMN[f"iq_{axis}"]]
+    u = np.clip(trace[:, COLUMN[f"u_{axis}"]], -plant.current_limit, plant.current_limit)
+    return np.concatenate([[0.0], u[:-1]])
+
+
 def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoints,
                     preset: Preset, controller: str) -> None:
     """A rosbag2 MCAP with the topics, types and QoS of a recorded run, from a trace."""
@@ -99,6 +109,8 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
     ts = preset.sample_time
     plants = {a: preset.plant(a) for a in topics.AXES}
     velocity = {a: measured_velocity(trace, a, plants[a], ts) for a in topics.AXES}
+    carried = {a: carried_current(trace, a, plants[a]) for a in topics.AXES}
+    units = {a: preset.controller(a, controller).length_unit for a in topics.AXES}
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     try:
@@ -116,7 +128,7 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
                 writer.write(conn[topic], int(stamp_ns), store.serialize_cdr(msg, kind))
 
             put(topics.CLOCK, T["rosgraph_msgs/msg/Clock"](clock=stamp), "rosgraph_msgs/msg/Clock")
-            effort = [plants[a].force_constant * row[COLUMN[f"iq_{a}"]] for a in topics.AXES]
+            effort = [plants[a].force_constant * carried[a][i] for a in topics.AXES]
             put(topics.JOINT_STATES, T["sensor_msgs/msg/JointState"](
                 header=header, name=names,
                 position=np.array([row[COLUMN["meas_x"]], row[COLUMN["meas_y"]]]),
@@ -128,11 +140,15 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
                 put(topics.command_topic(a), T["stage_interfaces/msg/AxisCommand"](
                     header=header, tick=int(tick), current=u,
                     force=plants[a].force_constant * u), "stage_interfaces/msg/AxisCommand")
-                e = row[COLUMN[f"ref_{a}"]] - row[COLUMN[f"meas_{a}"]]
+                # e and e' as control_step forms them, in controller units, then in SI
+                unit = units[a]
+                e = (row[COLUMN[f"ref_{a}"]] / unit - row[COLUMN[f"meas_{a}"]] / unit) * unit
+                e_dot = (setpoints.reference[i, REFERENCE_VELOCITY[a]] / unit
+                         - velocity[a][i] / unit) * unit
                 put(topics.controller_state_topic(a), T["stage_interfaces/msg/ControllerState"](
                     header=header, tick=int(tick), axis=a, controller=controller,
                     reference=float(row[COLUMN[f"ref_{a}"]]), e=float(e),
-                    e_dot=float(setpoints.reference[i, REFERENCE_VELOCITY[a]] - velocity[a][i]),
+                    e_dot=float(e_dot),
                     s=float(row[COLUMN[f"s_{a}"]]), f_hat=float(row[COLUMN[f"f_hat_{a}"]]),
                     g_hat=float(row[COLUMN[f"g_hat_{a}"]]),
                     u_switch=float(row[COLUMN[f"u_p_{a}"]]), current=u,

@@ -1,0 +1,58 @@
+"""Runs as data: a recorded run folder or bag reads into the batch layout with the batch's numbers."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from xy_stage_bringup.bag import BagError
+from xy_stage_bringup.batch import COLUMN, run_case
+from xy_stage_bringup.presets import load_preset
+from xy_stage_bringup.runs import load_run
+
+
+def test_run_folder_equals_the_batch_case(lockstep_run, short_preset):
+    run = load_run(lockstep_run)
+    batch = run_case(load_preset(short_preset), "circle", "sat")
+    assert (run.contour, run.controller, run.kind) == ("circle", "sat", "lockstep")
+    assert run.trace.shape == batch.trace.shape
+    for name in ("t", "ref_x", "ref_y", "x", "y", "u_x", "u_y", "s_x", "f_hat_y", "u_p_x"):
+        assert np.array_equal(run.column(name), batch.column(name)), name
+    assert {k: run.metrics[k] for k in batch.metrics} == batch.metrics
+    summary = json.loads((lockstep_run / "summary.json").read_text())
+    assert run.metrics["ATE_um"] == summary["ATE_um"]
+
+
+def test_bare_bag_needs_the_right_preset_for_the_contour_error(lockstep_run, short_preset):
+    with_preset = load_run(lockstep_run / "bag", short_preset)
+    assert "contour_error_um" in with_preset.metrics and not with_preset.note
+    assumed = load_run(lockstep_run / "bag")          # reference: another circle
+    assert "contour_error_um" not in assumed.metrics
+    assert "reference preset" in assumed.note and "not the path in the bag" in assumed.note
+    assert assumed.metrics["ATE_um"] == with_preset.metrics["ATE_um"]
+
+
+def test_sample_time_mismatch_and_missing_things_are_errors(lockstep_run, short_preset, tmp_path):
+    slow = tmp_path / "slow.yaml"
+    slow.write_text(load_preset("reference").path.read_text().replace(
+        "sample_time: 0.001", "sample_time: 0.002"))
+    with pytest.raises(BagError, match="recorded at Ts = 1 ms but the slow preset has Ts = 2 ms"):
+        load_run(lockstep_run / "bag", slow)
+    with pytest.raises(BagError, match="no such run folder or bag"):
+        load_run(tmp_path / "nothing")
+    broken = tmp_path / "run"
+    shutil.copytree(lockstep_run, broken)
+    (broken / "params.yaml").unlink()
+    with pytest.raises(BagError, match="cannot tell the run's parameters: no params.yaml"):
+        load_run(broken)                         # and no preset called 'short' to fall back on
+    assert load_run(broken, short_preset).metrics == load_run(lockstep_run).metrics
+
+
+def test_trace_columns_the_bag_lacks_are_nan(lockstep_run):
+    run = load_run(lockstep_run)
+    # effort / Kt: the current carried up to t_k, i.e. the command of tick k-1 for an
+    # ideal current source (and 0 before the first command)
+    assert not np.isnan(run.column("iq_x")).any()
+    assert run.column("iq_x")[0] == 0.0
+    assert np.allclose(run.column("iq_x")[1:], run.column("u_x")[:-1], rtol=1e-12, atol=0)
+    assert not np.isnan(run.trace[:, COLUMN["g_hat_x"]]).any()
