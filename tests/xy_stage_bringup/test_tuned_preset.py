@@ -1,0 +1,88 @@
+"""The `tuned` preset: the reference stage with the current loop on, and an AFSMC design that
+tracks better and chatters less than FSMC-sgn and FSMC-sat at the same k1 and current limit
+(docs/tuned_preset.md). Targets of the issue: mean ATE <= 5 um, TV <= 500 A/s per contour."""
+import numpy as np
+import pytest
+
+from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_bringup.batch import run_batch
+from xy_stage_bringup.presets import NODE_SCHEMAS, load_preset
+from xy_stage_sim.parameters import AXIS_PARAMETERS
+
+CURRENT_LOOP = ("resistance", "inductance", "back_emf", "current_bandwidth", "voltage_limit")
+ATE_TARGET_UM = 5.0
+TV_TARGET_A_PER_S = 500.0
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    return load_preset("tuned")
+
+
+@pytest.fixture(scope="module")
+def results(tuned):
+    cases, _ = run_batch(tuned)
+    return {(r.contour, r.controller): r.metrics for r in cases}
+
+
+def test_current_loop_is_on_with_default_parameters(tuned):
+    stage = tuned.nodes["/stage"]
+    for axis in "xy":
+        assert stage[f"{axis}.current_loop"] is True
+        assert tuned.plant(axis).current_loop
+        for name in CURRENT_LOOP:
+            assert stage[f"{axis}.{name}"] == AXIS_PARAMETERS[name]["default"], name
+
+
+def test_same_physics_contours_and_timing_as_reference(tuned):
+    reference = load_preset("reference")
+    assert tuned.sample_time == reference.sample_time == 0.001
+    assert tuned.substeps == reference.substeps == 10
+    assert tuned.nodes["/planner"] == reference.nodes["/planner"]
+    different = {k for k in NODE_SCHEMAS["/stage"]
+                 if tuned.nodes["/stage"][k] != reference.nodes["/stage"][k]}
+    assert different == {"x.current_loop", "y.current_loop"}
+    for axis in "xy":
+        ref, new = reference.controller(axis), tuned.controller(axis)
+        # the plant-derived constants of DESIGN §5.4-5.5 and the limit are the reference's
+        for name in ("disturbance_bound", "eta", "theta_g_initial", "theta_g_floor",
+                     "current_limit", "length_unit", "sample_time", "boundary_layer"):
+            assert getattr(new, name) == getattr(ref, name), name
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_tuned_constants_follow_their_derivation(tuned, axis):
+    c = tuned.controller(axis)
+    eta_d = c.disturbance_bound + c.eta
+    phi = eta_d * c.sample_time                       # boundary layer of the fuzzy switch
+    assert c.psi_breakpoint == 0.0
+    assert c.psi_zero_width == pytest.approx(phi, rel=1e-12)
+    assert c.psi_slope == pytest.approx(4.0 / phi, rel=1e-12)
+    assert c.k1 * c.sample_time == pytest.approx(0.1)
+    assert c.r1 == c.r3 == pytest.approx(0.1 / c.sample_time**2)
+    assert c.bound_f == pytest.approx(5.0 * c.disturbance_bound, rel=1e-12)
+    assert c.bound_p == pytest.approx(eta_d, rel=1e-12)
+    assert c.position_width == c.position_universe / 4
+    assert c.velocity_width == c.velocity_universe / 4
+    # sgn and sat of the same preset run at the same slope and current limit
+    for law in ("sgn", "sat"):
+        other = tuned.controller(axis, law)
+        assert (other.k1, other.current_limit) == (c.k1, c.current_limit)
+
+
+def test_afsmc_tracks_better_and_chatters_less_than_sgn_and_sat(results):
+    def mean(law, key):
+        return np.mean([results[(c, law)][key] for c in CONTOUR_NAMES])
+    for law in ("sgn", "sat"):
+        assert mean("afsmc", "ATE_um") < mean(law, "ATE_um")
+        for contour in CONTOUR_NAMES:
+            assert results[(contour, "afsmc")]["TV_A_per_s"] < results[(contour, law)]["TV_A_per_s"]
+            assert results[(contour, "afsmc")]["HF_mA"] < results[(contour, law)]["HF_mA"]
+
+
+def test_targets_of_the_issue_are_met(results):
+    ate = [results[(c, "afsmc")]["ATE_um"] for c in CONTOUR_NAMES]
+    tv = [results[(c, "afsmc")]["TV_A_per_s"] for c in CONTOUR_NAMES]
+    assert np.mean(ate) <= ATE_TARGET_UM
+    assert max(tv) <= TV_TARGET_A_PER_S
+    assert max(results[(c, "afsmc")]["peak_current_A"] for c in CONTOUR_NAMES) < 10.0
