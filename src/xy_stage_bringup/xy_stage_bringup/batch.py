@@ -28,7 +28,7 @@ COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
 COLUMN = {name: i for i, name in enumerate(COLUMNS)}
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_y,
              reference, sample_time, substeps, trace):
     """Run one case in place: ``reference`` (n+1, 6) -> ``trace`` (n+1, len(COLUMNS))."""

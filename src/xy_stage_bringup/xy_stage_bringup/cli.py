@@ -7,6 +7,7 @@
     xystage replay BAG [--rate R | --fast] [--topics T1,T2] [--loop]
     xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|afsmc] [--out DIR]
     xystage report RUN_OR_BAG... [--out DIR] | xystage report --batch PRESET [--out DIR]
+    xystage sweep --preset reference --scenarios 334 [--workers 2 | --scheduler tcp://HOST:PORT] [--out DIR]
     xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
     xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
     xystage presets
@@ -255,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from xy_stage_bringup.report import add_report_parser
     add_report_parser(sub, CONTOUR_NAMES, CONTROLLER_NAMES, _names)
+    from xy_stage_bringup.sweep import add_sweep_parser
+    add_sweep_parser(sub)
 
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
     conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")

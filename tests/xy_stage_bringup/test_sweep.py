@@ -1,0 +1,192 @@
+"""Robustness sweeps: sampling, equality with the batch engine, executors, summary, CLI."""
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from xy_stage_bringup.batch import run_case
+from xy_stage_bringup.presets import load_preset
+from xy_stage_bringup.sweep import (SweepError, SweepSpec, add_sweep_parser, dask_executor,
+                                    local_executor, paired_wins, perturbed_plants, run_sweep,
+                                    sample_scenarios, summarize)
+
+ZERO = dict(mass_change=(0.0, 0.0), friction_change=(0.0, 0.0), load=(0.0, 0.0),
+            disturbance_amplitude=(0.0, 0.0), disturbance_frequency=(0.0, 0.0),
+            cross_coupling=(0.0, 0.0), encoder_resolutions=(0.0,))
+
+
+@pytest.fixture(scope="module")
+def preset(short_preset):
+    return load_preset(short_preset)
+
+
+@pytest.fixture(scope="module")
+def serial_rows(preset):
+    return run_sweep(preset, SweepSpec(scenarios=6, seed=3), progress=False, chunk_scenarios=2)
+
+
+def test_sampling_is_deterministic_within_ranges_and_extendable():
+    spec = SweepSpec(scenarios=200, seed=7)
+    a, b = sample_scenarios(spec), sample_scenarios(spec)
+    assert a == b
+    assert sample_scenarios(dataclasses.replace(spec, seed=8)) != a
+    assert sample_scenarios(dataclasses.replace(spec, scenarios=20)) == a[:20]   # a prefix
+    for s in a:
+        assert spec.mass_change[0] <= s.mass_change <= spec.mass_change[1]
+        assert spec.friction_change[0] <= s.friction_change <= spec.friction_change[1]
+        for axis in "xy":
+            assert spec.load[0] <= getattr(s, f"load_{axis}") <= spec.load[1]
+            assert 0.0 <= getattr(s, f"amplitude_{axis}") <= spec.disturbance_amplitude[1]
+            f_low, f_high = spec.disturbance_frequency
+            assert f_low <= getattr(s, f"frequency_{axis}") <= f_high
+            c_low, c_high = spec.cross_coupling
+            assert c_low <= getattr(s, f"cross_coupling_{axis}") <= c_high
+        assert s.encoder_resolution in spec.encoder_resolutions
+    assert [s.contour for s in a[:8]] == list(spec.contours) * 2
+    # the draws fill the ranges (not stuck at one end) and use every encoder
+    masses = np.array([s.mass_change for s in a])
+    assert masses.min() < -0.4 and masses.max() > 0.4
+    assert {s.encoder_resolution for s in a} == set(spec.encoder_resolutions)
+
+
+def test_perturbed_plant_keeps_friction_ordered(preset):
+    spec = SweepSpec(scenarios=50, seed=1)
+    for scenario in sample_scenarios(spec):
+        for plant, nominal in zip(perturbed_plants(preset, scenario),
+                                  (preset.plant("x"), preset.plant("y"))):
+            assert plant.coulomb_friction <= plant.static_friction
+            ratio = (plant.mass + plant.mass_uncertainty) / (nominal.mass + nominal.mass_uncertainty)
+            assert ratio == pytest.approx(1.0 + scenario.mass_change)
+            assert plant.static_friction == pytest.approx(
+                nominal.static_friction * (1.0 + scenario.friction_change))
+
+
+def test_sweep_case_equals_run_case_with_the_same_plants(preset, serial_rows):
+    spec = SweepSpec(scenarios=6, seed=3)
+    scenarios = sample_scenarios(spec)
+    assert len(serial_rows) == spec.runs == 18
+    assert [(r["scenario"], r["controller"]) for r in serial_rows] == [
+        (i, c) for i in range(6) for c in spec.controllers]
+    for row in serial_rows[::4]:
+        scenario = scenarios[row["scenario"]]
+        assert row["contour"] == scenario.contour
+        expected = run_case(preset, scenario.contour, row["controller"],
+                            *perturbed_plants(preset, scenario)).metrics
+        assert {k: row[k] for k in expected} == expected          # bit-identical
+
+
+@pytest.mark.parametrize("kind", ["processes", "threads"])
+def test_parallel_equals_serial(preset, serial_rows, kind):
+    with local_executor(2, kind, preset) as executor:
+        rows = run_sweep(preset, SweepSpec(scenarios=6, seed=3), executor, progress=False,
+                         chunk_scenarios=1)
+    assert rows == serial_rows
+
+
+def test_zero_perturbation_is_the_nominal_batch_case(preset):
+    spec = SweepSpec(scenarios=4, seed=0, **ZERO)
+    for scenario in sample_scenarios(spec):
+        assert perturbed_plants(preset, scenario) == (preset.plant("x"), preset.plant("y"))
+    for row in run_sweep(preset, spec, progress=False):
+        expected = run_case(preset, row["contour"], row["controller"]).metrics
+        assert {k: row[k] for k in expected} == expected
+
+
+def test_summary_percentiles_on_a_known_array():
+    rows = [{"scenario": i, "controller": c, "ATE_um": float(v), "TV_A_per_s": 2.0 * v}
+            for c in ("sgn", "afsmc") for i, v in enumerate(np.random.default_rng(0).permutation(
+                np.arange(1, 101)))]
+    summary = summarize(rows, metrics=("ATE_um", "TV_A_per_s"))
+    assert [s["controller"] for s in summary] == ["sgn", "afsmc"]
+    sgn = summary[0]
+    assert sgn["runs"] == 100
+    assert sgn["ATE_um"]["median"] == pytest.approx(50.5)
+    assert sgn["ATE_um"]["p95"] == pytest.approx(95.05)      # linear: 1 + 0.95 * 99
+    assert sgn["ATE_um"]["worst"] == 100.0
+    assert rows[sgn["ATE_um"]["worst_scenario"]]["ATE_um"] == 100.0
+    assert sgn["TV_A_per_s"]["p95"] == pytest.approx(190.1)
+
+
+def test_paired_wins_compare_controllers_on_the_same_scenario():
+    ate = {0: (1.0, 2.0), 1: (3.0, 2.0), 2: (1.0, 5.0), 3: (2.0, 2.0)}   # scenario: (a, b)
+    rows = [{"scenario": i, "controller": c, "ATE_um": v[k]}
+            for i, v in ate.items() for k, c in enumerate("ab")]
+    wins = paired_wins(rows, "ATE_um")
+    assert wins["a"]["b"] == pytest.approx(2.5 / 4)       # two wins, one tie
+    assert wins["b"]["a"] == pytest.approx(1.5 / 4)
+
+
+def test_dask_cluster_on_loopback_gives_the_same_rows(preset, serial_rows, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp://", host="127.0.0.1",
+                                  dashboard_address=None,
+                                  local_directory=str(tmp_path)) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        assert all(w.startswith("tcp://127.0.0.1:") for w in cluster.scheduler.workers)
+        with dask_executor(cluster.scheduler_address, timeout=20, preset=preset) as executor:
+            rows = run_sweep(preset, SweepSpec(scenarios=6, seed=3), executor, progress=False,
+                             chunk_scenarios=2)
+    assert rows == serial_rows
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(scenarios=0), "positive integer"),
+    (dict(scenarios=-3), "positive integer"),
+    (dict(controllers=("sgn", "pid")), "unknown controller pid"),
+    (dict(contours=("square",)), "unknown contour square"),
+    (dict(mass_change=(-1.0, 0.5)), "mass_change"),
+    (dict(load=(0.5, -0.5)), "low <= high"),
+    (dict(encoder_resolutions=()), "encoder_resolutions"),
+])
+def test_bad_spec_is_a_clear_error(changes, message):
+    with pytest.raises(SweepError, match=message):
+        SweepSpec(**changes)
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    with pytest.raises(SweepError, match=r"cannot reach the Dask scheduler at tcp://127.0.0.1:1"):
+        with dask_executor("tcp://127.0.0.1:1", timeout=0.5):
+            pass
+
+
+def sweep_cli(argv):
+    parser = argparse.ArgumentParser(prog="xystage")
+    add_sweep_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["sweep", *argv])
+    return args.func(args)
+
+
+def test_cli_writes_json_plot_and_summary(short_preset, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert sweep_cli(["--preset", str(short_preset), "--scenarios", "3", "--workers", "1",
+                      "--controllers", "afsmc,sgn", "--out", str(out), "--no-progress"]) == 0
+    document = json.loads((out / "sweep.json").read_text())
+    assert document["runs"] == 6 and len(document["cases"]) == 6
+    assert [s["controller"] for s in document["summary"]] == ["afsmc", "sgn"]
+    assert document["spec"]["mass_change"] == [-0.5, 0.5]
+    assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary_md = (out / "summary.md").read_text()
+    assert "ATE_um median / p95 / worst" in summary_md and "Paired, same scenarios" in summary_md
+    assert set(document["paired_wins"]["ATE_um"]) == {"afsmc", "sgn"}
+    assert "6 runs in" in capsys.readouterr().out
+    # an existing folder is never overwritten
+    assert sweep_cli(["--preset", str(short_preset), "--scenarios", "1", "--workers", "1",
+                      "--out", str(out), "--no-progress"]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+
+
+def test_cli_bad_input(short_preset, capsys):
+    for argv in (["--scenarios", "0"], ["--controllers", "pid"], ["--workers", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            sweep_cli(argv)
+        assert exc.value.code == 2
+    assert "unknown controller pid" in capsys.readouterr().err
+    assert sweep_cli(["--preset", str(short_preset), "--scenarios", "1", "--no-progress",
+                      "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "0.5"]) == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+    assert sweep_cli(["--preset", str(short_preset), "--mass-change", "1.0",
+                      "--no-progress"]) == 2
+    assert "mass_change" in capsys.readouterr().err
