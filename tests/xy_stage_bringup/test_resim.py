@@ -1,6 +1,8 @@
 """Re-simulation: a recorded run's setpoints through another controller or preset."""
 import json
 import shutil
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,26 +15,8 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.resim import resimulate
 from xy_stage_bringup.runs import load_run
 
-
-def copy_bag_without(source, target, topic, ticks=None):
-    """A copy of ``source`` without ``topic`` (or only without its messages of ``ticks``)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    from xy_stage_bringup.bag import typestore
-    store = typestore()
-    with Reader(source) as reader:
-        writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
-        writer.open()
-        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
-               for c in reader.connections if ticks is not None or c.topic != topic}
-        for c, t, data in reader.messages():
-            if c.id not in out:
-                continue
-            if c.topic == topic and store.deserialize_cdr(data, c.msgtype).tick in ticks:
-                continue
-            writer.write(out[c.id], t, data)
-        writer.close()
-    return target
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_tools import copy_bag_without  # noqa: E402
 
 
 def fields(bag, topic, names):
@@ -84,7 +68,8 @@ def test_bad_sources_are_clear_errors(lockstep_run, tmp_path, capsys):
     with pytest.raises(BagError, match="exists already"):
         resimulate(lockstep_run, out=lockstep_run)
     # a bag with gaps in its setpoints
-    gappy = copy_bag_without(lockstep_run / "bag", tmp_path / "gappy", "/setpoint", ticks={5, 6})
+    gappy = copy_bag_without(lockstep_run / "bag", tmp_path / "gappy", "/setpoint",
+                             drop=lambda m: m.tick in (5, 6))
     with pytest.raises(BagError, match=r"the setpoints skip ticks \(4..7\)"):
         resimulate(gappy, preset=lockstep_run / "params.yaml", out=tmp_path / "g")
     no_setpoints = copy_bag_without(lockstep_run / "bag", tmp_path / "nosp", "/setpoint")

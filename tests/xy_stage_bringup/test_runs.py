@@ -1,6 +1,8 @@
 """Runs as data: a recorded run folder or bag reads into the batch layout with the batch's numbers."""
 import json
 import shutil
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +11,9 @@ from xy_stage_bringup.bag import BagError
 from xy_stage_bringup.batch import COLUMN, run_case
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.runs import load_run
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_tools import copy_bag_without  # noqa: E402
 
 
 def test_run_folder_equals_the_batch_case(lockstep_run, short_preset):
@@ -56,3 +61,14 @@ def test_trace_columns_the_bag_lacks_are_nan(lockstep_run):
     assert run.column("iq_x")[0] == 0.0
     assert np.allclose(run.column("iq_x")[1:], run.column("u_x")[:-1], rtol=1e-12, atol=0)
     assert not np.isnan(run.trace[:, COLUMN["g_hat_x"]]).any()
+
+
+def test_states_missed_at_the_start_keep_the_contour_time(lockstep_run, short_preset, tmp_path):
+    """A real-time stage may miss its first ticks: t still counts from the first setpoint."""
+    bag = copy_bag_without(lockstep_run / "bag", tmp_path / "late", "/joint_states",
+                           drop=lambda m: m.header.stamp.nanosec < 3_000_000)   # ticks 0-2
+    run = load_run(bag, short_preset)
+    full = load_run(lockstep_run)
+    assert run.column("t")[0] == pytest.approx(3e-3)
+    assert np.array_equal(run.column("x"), full.column("x")[3:])
+    assert "contour_error_um" in run.metrics and not run.note

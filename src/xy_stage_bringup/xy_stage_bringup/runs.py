@@ -107,7 +107,9 @@ def trace_from_bag(reader: BagReader, sample_time: float,
     if len(ticks) < 2:
         raise BagError(f"{reader.path}: fewer than two ticks with both a state and a setpoint")
     trace = np.full((len(ticks), len(COLUMNS)), np.nan)
-    trace[:, COLUMN["t"]] = (np.array(ticks) - ticks[0]) * sample_time
+    # t = 0 at the planner's first setpoint (the contour's start), also when the stage
+    # missed that tick in real time
+    trace[:, COLUMN["t"]] = (np.array(ticks) - min(setpoints)) * sample_time
     for i, k in enumerate(ticks):
         state, setpoint = states[k], setpoints[k]
         trace[i, COLUMN["ref_x"]], trace[i, COLUMN["ref_y"]] = setpoint.x, setpoint.y

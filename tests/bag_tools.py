@@ -1,0 +1,23 @@
+"""Test helper: copy a bag, leaving out some messages (a bag with gaps, or without a topic)."""
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+from xy_stage_bringup.bag import typestore
+
+
+def copy_bag_without(source, target, topic, drop=None):
+    """A copy of ``source`` without ``topic``, or without only its messages for which
+    ``drop(message)`` is true."""
+    store = typestore()
+    with Reader(source) as reader:
+        writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+               for c in reader.connections if drop is not None or c.topic != topic}
+        for c, t, data in reader.messages():
+            if c.id not in out:
+                continue
+            if c.topic == topic and drop(store.deserialize_cdr(data, c.msgtype)):
+                continue
+            writer.write(out[c.id], t, data)
+        writer.close()
+    return target
