@@ -72,3 +72,15 @@ def test_states_missed_at_the_start_keep_the_contour_time(lockstep_run, short_pr
     assert run.column("t")[0] == pytest.approx(3e-3)
     assert np.array_equal(run.column("x"), full.column("x")[3:])
     assert "contour_error_um" in run.metrics and not run.note
+
+
+def test_a_killed_run_folder_is_still_read(lockstep_run, tmp_path):
+    """kill -9 on the run: params.yaml and bag/bag.mcap, no summary.json, no metadata.yaml."""
+    killed = tmp_path / "killed"
+    shutil.copytree(lockstep_run, killed)
+    (killed / "summary.json").unlink()
+    (killed / "bag" / "metadata.yaml").unlink()
+    run = load_run(killed)
+    assert "no summary.json" in run.note and "no metadata.yaml" in run.note
+    assert (run.kind, run.contour, run.controller) == ("lockstep", "circle", "sat")
+    assert run.metrics == load_run(lockstep_run).metrics

@@ -31,7 +31,8 @@ from stage_contract import topics
 from xy_stage_bringup.bag import BagError, BagReader, deserializer, recorded_topics, typestore
 from xy_stage_bringup.batch import COLUMN, simulate_reference
 from xy_stage_bringup.presets import Preset, load_preset, write_parameter_file
-from xy_stage_bringup.runs import SETPOINT_TYPE, bag_run_metrics, run_folder_preset, trace_from_bag
+from xy_stage_bringup.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
+                                   trace_from_bag)
 
 
 REFERENCE_VELOCITY = {"x": 2, "y": 3}     # columns of the reference array
@@ -160,10 +161,8 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
 
 def source_parameters(source: Path) -> Preset | None:
     """The preset a run folder ran with (None for a bare bag)."""
-    summary_file = source / "summary.json"
-    if not summary_file.is_file():
-        return None
-    return run_folder_preset(source, json.loads(summary_file.read_text()))[0]
+    folder = run_folder(source)
+    return None if folder is None else run_folder_preset(source, folder[0])[0]
 
 
 def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
@@ -178,7 +177,8 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     if not source.exists():
         raise BagError(f"{source}: no such run folder or bag")
     original = source_parameters(source)
-    bag_path = source / "bag" if (source / "summary.json").is_file() else source
+    folder = run_folder(source)
+    bag_path = source if folder is None else folder[1]
     if preset is None:
         preset = original or load_preset("reference")
     elif not isinstance(preset, Preset):

@@ -162,7 +162,7 @@ def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
 
 def run_folder_preset(folder: Path, summary: dict) -> tuple[Preset, str]:
     """The preset a run folder ran with: its params.yaml, else its preset by name."""
-    name = summary.get("preset", folder.name)
+    name = summary.get("preset") or folder.name
     params = folder / "params.yaml"
     if params.is_file():
         try:
@@ -177,6 +177,18 @@ def run_folder_preset(folder: Path, summary: dict) -> tuple[Preset, str]:
         raise BagError(f"{folder}: cannot tell the run's parameters: {problem}; {exc}") from exc
 
 
+def run_folder(path: Path) -> tuple[dict, Path] | None:
+    """(summary, bag path) if ``path`` is a run folder, else None. A run that was killed
+    leaves params.yaml and bag/ but no summary.json: the summary is then empty."""
+    path = Path(path)
+    summary_file = path / "summary.json"
+    if summary_file.is_file():
+        return json.loads(summary_file.read_text()), path / "bag"
+    if (path / "params.yaml").is_file() and (path / "bag").is_dir():
+        return {}, path / "bag"
+    return None
+
+
 def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run:
     """A run folder (``summary.json``, ``params.yaml``, ``bag/``) or a bare bag as a Run.
 
@@ -186,17 +198,18 @@ def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such run folder or bag")
-    summary_file = path / "summary.json"
     notes = []
-    if summary_file.is_file():
-        summary = json.loads(summary_file.read_text())
-        bag_path = path / "bag"
+    folder = run_folder(path)
+    if folder is not None:
+        summary, bag_path = folder
+        if not summary:
+            notes.append("no summary.json (the run did not finish)")
         if preset is None:
             run_preset, note = run_folder_preset(path, summary)
             notes.append(note)
         else:
             run_preset = preset if isinstance(preset, Preset) else load_preset(preset)
-        kind = summary.get("mode", "run")
+        kind = summary.get("mode") or run_preset.nodes["/stage"].get("mode", "run")
     else:
         summary, bag_path, kind = {}, path, "bag"
         run_preset = preset if isinstance(preset, Preset) else load_preset(preset or "reference")
