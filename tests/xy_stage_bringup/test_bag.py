@@ -68,6 +68,29 @@ def test_truncated_mcap_is_read_up_to_its_last_complete_chunk(tmp_path, keep_met
     assert got == list(range(len(got)))               # a prefix, in order, nothing invented
 
 
+@pytest.mark.parametrize("extra", [1, 7, 30])
+def test_cut_just_after_a_chunk_keeps_every_chunk_before(tmp_path, extra):
+    """A killed recorder often stops inside a message index or the summary."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    bag = write_bag(tmp_path / "bag")
+    with open(bag / "bag.mcap", "rb") as f:
+        ends = [f.tell() for r in StreamReader(f, emit_chunks=True).records
+                if isinstance(r, Chunk)]
+    data = (bag / "bag.mcap").read_bytes()
+    (bag / "bag.mcap").write_bytes(data[:ends[-1] + extra])
+    got = positions(bag)
+    assert got == list(range(3000))       # every message was in a complete chunk
+
+
+def test_split_bag_with_metadata_is_read_by_rosbags(tmp_path):
+    bag = write_bag(tmp_path / "bag", count=10)
+    import shutil
+    shutil.copy(bag / "bag.mcap", bag / "bag_1.mcap")   # an unlisted extra file
+    assert positions(bag) == list(range(10))
+
+
 def test_cut_before_the_first_chunk_ends_is_a_clear_error(tmp_path):
     bag = write_bag(tmp_path / "bag", count=50)
     data = (bag / "bag.mcap").read_bytes()

@@ -97,7 +97,6 @@ class BagReader:
         self._recovered: list | None = None
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
-        mcap_file = self._mcap_file()
         if self.path.is_dir() and (self.path / "metadata.yaml").is_file():
             try:
                 reader = Reader(self.path)
@@ -106,13 +105,17 @@ class BagReader:
                 self.connections = list(reader.connections)
                 return
             except Exception as exc:   # rosbags raises its own error for every bad bag
+                mcap_file = self._mcap_file()
                 if mcap_file is None:
                     raise BagError(f"{self.path}: not a readable rosbag2 bag: {exc}") from exc
                 self.note = f"rosbags could not open it ({exc}); "
-        elif mcap_file is None:
-            raise BagError(f"{self.path}: not a readable rosbag2 bag: no metadata.yaml and no .mcap file")
-        elif self.path.is_dir():
-            self.note = "no metadata.yaml; "
+        else:
+            mcap_file = self._mcap_file()
+            if mcap_file is None:
+                raise BagError(f"{self.path}: not a readable rosbag2 bag: no metadata.yaml "
+                               "and no .mcap file")
+            if self.path.is_dir():
+                self.note = "no metadata.yaml; "
         self._recover(mcap_file)
 
     def _mcap_file(self) -> Path | None:
@@ -126,7 +129,6 @@ class BagReader:
 
     def _recover(self, mcap_file: Path) -> None:
         """Read ``mcap_file`` sequentially, keeping every complete chunk."""
-        from mcap.exceptions import McapError
         from mcap.records import Channel, Message, Schema
         from mcap.stream_reader import StreamReader
         from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
@@ -152,7 +154,7 @@ class BagReader:
                     elif isinstance(record, Message):
                         messages.append((record.log_time, record.channel_id, record.data))
             complete = True
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except Exception as exc:   # McapError, EOFError, struct.error, ...: where it was cut
             lost = f"{type(exc).__name__}: {exc}".rstrip(": ")
             self.note += f"read up to its last complete chunk ({lost})"
         if not connections:
