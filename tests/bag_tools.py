@@ -21,3 +21,20 @@ def copy_bag_without(source, target, topic, drop=None):
             writer.write(out[c.id], t, data)
         writer.close()
     return target
+
+
+def rewrite_bag(source, target, topic, change):
+    """A copy of ``source`` with every message of ``topic`` replaced by ``change(message)``."""
+    store = typestore()
+    with Reader(source) as reader:
+        writer = Writer(target, version=9, storage_plugin=StoragePlugin.MCAP)
+        writer.open()
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+               for c in reader.connections}
+        for c, t, data in reader.messages():
+            if c.topic == topic:
+                data = store.serialize_cdr(change(store.deserialize_cdr(data, c.msgtype)),
+                                           c.msgtype)
+            writer.write(out[c.id], t, data)
+        writer.close()
+    return target

@@ -79,3 +79,14 @@ def test_bad_sources_are_clear_errors(lockstep_run, tmp_path, capsys):
     assert main(["resim", str(tmp_path / "nothing")]) == 2
     assert "no such run folder or bag" in capsys.readouterr().err
     shutil.rmtree(tmp_path / "gappy")
+
+
+def test_a_failure_half_way_leaves_nothing(lockstep_run, tmp_path, monkeypatch):
+    import xy_stage_bringup.resim as resim
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+    monkeypatch.setattr(resim, "write_trace_bag", broken)
+    with pytest.raises(OSError, match="disk full"):
+        resimulate(lockstep_run, out=tmp_path / "runs" / "what-if", rerun=False)
+    assert list((tmp_path / "runs").iterdir()) == []

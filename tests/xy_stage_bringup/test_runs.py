@@ -71,7 +71,8 @@ def test_states_missed_at_the_start_keep_the_contour_time(lockstep_run, short_pr
     full = load_run(lockstep_run)
     assert run.column("t")[0] == pytest.approx(3e-3)
     assert np.array_equal(run.column("x"), full.column("x")[3:])
-    assert "contour_error_um" in run.metrics and not run.note
+    assert "contour_error_um" in run.metrics
+    assert run.metrics["missing_ticks"] == 3 and "3 tick(s) have no state" in run.note
 
 
 def test_a_killed_run_folder_is_still_read(lockstep_run, tmp_path):
@@ -84,3 +85,26 @@ def test_a_killed_run_folder_is_still_read(lockstep_run, tmp_path):
     assert "no summary.json" in run.note and "no metadata.yaml" in run.note
     assert (run.kind, run.contour, run.controller) == ("lockstep", "circle", "sat")
     assert run.metrics == load_run(lockstep_run).metrics
+
+
+def test_joint_states_of_other_tools(lockstep_run, short_preset, tmp_path):
+    """Joints in another order are found by name; no velocity is NaN; unknown joints fail."""
+    from bag_tools import rewrite_bag
+
+    def swapped(msg):
+        msg.name = ["y", "x"]
+        msg.position = msg.position[::-1].copy()
+        msg.velocity = np.zeros(0)
+        return msg
+    bag = rewrite_bag(lockstep_run / "bag", tmp_path / "swapped", "/joint_states", swapped)
+    run, full = load_run(bag, short_preset), load_run(lockstep_run)
+    assert np.array_equal(run.column("x"), full.column("x"))
+    assert np.isnan(run.column("vx")).all()
+    assert run.metrics["ATE_um"] == full.metrics["ATE_um"]
+
+    def renamed(msg):
+        msg.name = ["joint_a", "joint_b"]
+        return msg
+    bag = rewrite_bag(lockstep_run / "bag", tmp_path / "renamed", "/joint_states", renamed)
+    with pytest.raises(BagError, match=r"cannot find the joints \['x', 'y'\]"):
+        load_run(bag, short_preset)

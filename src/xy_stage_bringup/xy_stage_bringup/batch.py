@@ -20,7 +20,7 @@ from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
 from xy_stage_sim.plant import (I, V, X, AxisPlant, encoder_position, initial_state, measure,
-                                step_two_axes)
+                                saturate, step_two_axes)
 
 COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
            "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
@@ -35,6 +35,8 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
     samples = reference.shape[0]
     meas_x = encoder_position(plant_x, state_x[X])
     meas_y = encoder_position(plant_y, state_y[X])
+    carried_x = 0.0     # ideal current source: the current held since t_(k-1), as the
+    carried_y = 0.0     # stage reports it (JointState effort / Kt); 0 before the first
     for k in range(samples):
         t = k * sample_time
         meas_x, vel_x = measure(plant_x, state_x, meas_x, sample_time)
@@ -54,8 +56,8 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
         row[8] = meas_y
         row[9] = ux
         row[10] = uy
-        row[11] = state_x[I] if plant_x.current_loop else ux
-        row[12] = state_y[I] if plant_y.current_loop else uy
+        row[11] = state_x[I] if plant_x.current_loop else carried_x
+        row[12] = state_y[I] if plant_y.current_loop else carried_y
         row[13] = sx
         row[14] = sy
         row[15] = fx
@@ -64,6 +66,8 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
         row[18] = gy
         row[19] = px
         row[20] = py
+        carried_x = saturate(ux, plant_x.current_limit)
+        carried_y = saturate(uy, plant_y.current_limit)
         if k + 1 < samples:
             step_two_axes(plant_x, plant_y, state_x, state_y, ux, uy, t, sample_time, substeps)
 

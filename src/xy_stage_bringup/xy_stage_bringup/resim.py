@@ -22,7 +22,9 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -85,16 +87,6 @@ def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -
     return trace[:, COLUMN[f"v{axis}"]]
 
 
-def carried_current(trace: np.ndarray, axis: str, plant) -> np.ndarray:
-    """The current the stage reports at t_k (JointState effort / Kt): the PMSM's i_q, or
-    for an ideal current source the command held since t_(k-1), clipped to the drive's
-    limit (0 before the first)."""
-    if plant.current_loop:
-        return trace[:, COLUMN[f"iq_{axis}"]]
-    u = np.clip(trace[:, COLUMN[f"u_{axis}"]], -plant.current_limit, plant.current_limit)
-    return np.concatenate([[0.0], u[:-1]])
-
-
 def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoints,
                     preset: Preset, controller: str) -> None:
     """A rosbag2 MCAP with the topics, types and QoS of a recorded run, from a trace."""
@@ -106,11 +98,10 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
     store = typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    names = list(preset.nodes["/stage"]["joint_names"])
+    names = list(joint_names_of(preset))
     ts = preset.sample_time
     plants = {a: preset.plant(a) for a in topics.AXES}
     velocity = {a: measured_velocity(trace, a, plants[a], ts) for a in topics.AXES}
-    carried = {a: carried_current(trace, a, plants[a]) for a in topics.AXES}
     units = {a: preset.controller(a, controller).length_unit for a in topics.AXES}
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
@@ -129,7 +120,7 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
                 writer.write(conn[topic], int(stamp_ns), store.serialize_cdr(msg, kind))
 
             put(topics.CLOCK, T["rosgraph_msgs/msg/Clock"](clock=stamp), "rosgraph_msgs/msg/Clock")
-            effort = [plants[a].force_constant * carried[a][i] for a in topics.AXES]
+            effort = [plants[a].force_constant * row[COLUMN[f"iq_{a}"]] for a in topics.AXES]
             put(topics.JOINT_STATES, T["sensor_msgs/msg/JointState"](
                 header=header, name=names,
                 position=np.array([row[COLUMN["meas_x"]], row[COLUMN["meas_y"]]]),
@@ -159,6 +150,10 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
         writer.close()
 
 
+def joint_names_of(preset: Preset) -> tuple[str, str]:
+    return tuple(preset.nodes["/stage"]["joint_names"])
+
+
 def source_parameters(source: Path) -> Preset | None:
     """The preset a run folder ran with (None for a bare bag)."""
     folder = run_folder(source)
@@ -183,13 +178,15 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
         preset = original or load_preset("reference")
     elif not isinstance(preset, Preset):
         preset = load_preset(preset)
+    comparison_problem = ""
     with BagReader(bag_path) as reader:
         setpoints = read_setpoints(reader)
         recorded = None
         try:
-            recorded = trace_from_bag(reader, preset.sample_time)
-        except BagError:
-            pass                              # a bag with setpoints only: nothing to compare
+            recorded = trace_from_bag(reader, preset.sample_time,
+                                      joint_names=joint_names_of(original or preset))
+        except Exception as exc:              # setpoints are all a re-simulation needs
+            comparison_problem = f"no comparison with the recorded run: {exc}"
     if controller is None:
         controller = (recorded.controller if recorded and recorded.controller else
                       preset.nodes["/x/controller"]["controller"])
@@ -205,34 +202,45 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
         raise BagError(f"{out} exists already; choose a new --out (runs are never overwritten)")
     trace = simulate_reference(preset, setpoints.reference, controller)
     trace[:, COLUMN["t"]] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
-    out.mkdir(parents=True)
-    nodes = {node: dict(values) for node, values in preset.nodes.items()}
-    for axis in topics.AXES:
-        nodes[f"/{axis}/controller"]["controller"] = controller
-    if original is not None:     # the recorded path: its contour error stays measurable
-        nodes["/planner"] = dict(original.nodes["/planner"])
-    if setpoints.contour:
-        nodes["/planner"]["contour"] = setpoints.contour
-    write_parameter_file(out / "params.yaml", nodes)
-    write_trace_bag(out / "bag", trace, setpoints, preset, controller)
-    summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
-               "contour": setpoints.contour, "controller": controller,
-               "source": str(source), "bag": str(out / "bag"), "params": str(out / "params.yaml"),
-               "rrd": str(out / "recording.rrd") if rerun else None}
-    with BagReader(out / "bag") as reader:      # measured as every recorded run is
-        written = trace_from_bag(reader, preset.sample_time)
-    metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
-    summary.update(metrics)
-    if note:
-        summary["note"] = note
-    if recorded is not None:
-        base = original or preset
-        metrics, _ = bag_run_metrics(recorded, base)
-        summary["source_metrics"] = metrics
-    if rerun:
-        from xy_stage_bringup.rerun_sink import rrd_from_bag
-        rrd_from_bag(out / "bag", out / "recording.rrd", recording_name=out.name)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # build the folder beside its final place and move it there whole: a failure leaves
+    # nothing half-written under the name the user gave
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        nodes = {node: dict(values) for node, values in preset.nodes.items()}
+        for axis in topics.AXES:
+            nodes[f"/{axis}/controller"]["controller"] = controller
+        if original is not None:     # the recorded path: its contour error stays measurable
+            nodes["/planner"] = dict(original.nodes["/planner"])
+        if setpoints.contour:
+            nodes["/planner"]["contour"] = setpoints.contour
+        write_parameter_file(work / "params.yaml", nodes)
+        write_trace_bag(work / "bag", trace, setpoints, preset, controller)
+        summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
+                   "contour": setpoints.contour, "controller": controller,
+                   "source": str(source), "bag": str(out / "bag"),
+                   "params": str(out / "params.yaml"),
+                   "rrd": str(out / "recording.rrd") if rerun else None}
+        with BagReader(work / "bag") as reader:      # measured as every recorded run is
+            written = trace_from_bag(reader, preset.sample_time,
+                                     joint_names=joint_names_of(preset))
+        metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
+        summary.update(metrics)
+        notes = [n for n in (note, comparison_problem) if n]
+        if notes:
+            summary["note"] = "; ".join(notes)
+        if recorded is not None:
+            base = original or preset
+            metrics, _ = bag_run_metrics(recorded, base)
+            summary["source_metrics"] = metrics
+        if rerun:
+            from xy_stage_bringup.rerun_sink import rrd_from_bag
+            rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
+        (work / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        work.rename(out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
     return summary
 
 

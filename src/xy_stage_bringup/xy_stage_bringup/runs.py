@@ -55,6 +55,8 @@ class BagTrace:
     contour: str            # from the setpoints ('' if they do not say)
     controller: str         # from the controller states ('' if not recorded)
     sample_time: float
+    missing_ticks: int = 0  # ticks after the first setpoint without a state or setpoint
+    largest_gap: int = 0    # the longest run of such ticks
 
 
 def _stamp_ns(header) -> int:
@@ -62,20 +64,44 @@ def _stamp_ns(header) -> int:
 
 
 def infer_sample_time(reader: BagReader) -> float:
-    """Ts from the setpoints: stamp = tick Ts for every tick (lockstep and realtime)."""
+    """Ts from the setpoints: the stamps of two ticks differ by (tick difference) x Ts,
+    whatever the time origin (lockstep from 0, realtime on the wall clock)."""
     connections = [c for c in reader.connections if c.topic == topics.SETPOINT]
     if not connections:
         raise BagError(f"{reader.path}: no {topics.SETPOINT} topic to read the sample time from")
     decode = deserializer(connections[0])
+    first = None
     for _, _, data in reader.messages(connections):
         msg = decode(data)
-        if msg.tick > 0:
-            return round(_stamp_ns(msg.header) / int(msg.tick)) / 1e9
-    raise BagError(f"{reader.path}: the setpoints do not give the sample time (no tick > 0)")
+        tick, stamp = int(msg.tick), _stamp_ns(msg.header)
+        if first is None:
+            first = (tick, stamp)
+        elif tick != first[0]:
+            return round((stamp - first[1]) / (tick - first[0])) / 1e9
+    raise BagError(f"{reader.path}: the setpoints do not give the sample time "
+                   "(fewer than two ticks)")
+
+
+def joint_indices(msg, joint_names: tuple[str, str], topic: str) -> tuple[int, int]:
+    """Where the x and y joints are in a JointState: by name, or the first two if unnamed."""
+    names = list(msg.name)
+    if all(j in names for j in joint_names):
+        return names.index(joint_names[0]), names.index(joint_names[1])
+    if not names and len(msg.position) >= 2:
+        return 0, 1
+    raise BagError(f"{topic}: JointState names {names} and {len(msg.position)} position(s): "
+                   f"cannot find the joints {list(joint_names)}")
+
+
+def _pick(values, i: int, j: int) -> tuple[float, float]:
+    """values[i], values[j], NaN where a JointState leaves the field short (it may)."""
+    n = len(values)
+    return (values[i] if i < n else np.nan), (values[j] if j < n else np.nan)
 
 
 def trace_from_bag(reader: BagReader, sample_time: float,
-                   force_constants: tuple[float, float] | None = None) -> BagTrace:
+                   force_constants: tuple[float, float] | None = None,
+                   joint_names: tuple[str, str] = ("x", "y")) -> BagTrace:
     """The recorded run as a trace of ``COLUMNS`` (see the module docstring)."""
     needed = {topics.JOINT_STATES: STATE_TYPE, topics.SETPOINT: SETPOINT_TYPE,
               **{topics.command_topic(a): COMMAND_TYPE for a in topics.AXES}}
@@ -110,15 +136,22 @@ def trace_from_bag(reader: BagReader, sample_time: float,
     # t = 0 at the planner's first setpoint (the contour's start), also when the stage
     # missed that tick in real time
     trace[:, COLUMN["t"]] = (np.array(ticks) - min(setpoints)) * sample_time
+    indices = {}
     for i, k in enumerate(ticks):
         state, setpoint = states[k], setpoints[k]
+        names = tuple(state.name)
+        if names not in indices:
+            indices[names] = joint_indices(state, joint_names, topics.JOINT_STATES)
+        jx, jy = indices[names]
         trace[i, COLUMN["ref_x"]], trace[i, COLUMN["ref_y"]] = setpoint.x, setpoint.y
-        trace[i, [COLUMN["x"], COLUMN["y"]]] = state.position[:2]      # measured positions
-        trace[i, [COLUMN["meas_x"], COLUMN["meas_y"]]] = state.position[:2]
-        trace[i, [COLUMN["vx"], COLUMN["vy"]]] = state.velocity[:2]
-        if force_constants is not None and len(state.effort) >= 2:
-            trace[i, COLUMN["iq_x"]] = state.effort[0] / force_constants[0]
-            trace[i, COLUMN["iq_y"]] = state.effort[1] / force_constants[1]
+        position = _pick(state.position, jx, jy)                    # measured positions
+        trace[i, [COLUMN["x"], COLUMN["y"]]] = position
+        trace[i, [COLUMN["meas_x"], COLUMN["meas_y"]]] = position
+        trace[i, [COLUMN["vx"], COLUMN["vy"]]] = _pick(state.velocity, jx, jy)
+        if force_constants is not None:
+            effort = _pick(state.effort, jx, jy)
+            trace[i, COLUMN["iq_x"]] = effort[0] / force_constants[0]
+            trace[i, COLUMN["iq_y"]] = effort[1] / force_constants[1]
     for axis in topics.AXES:
         held = 0.0
         u = trace[:, COLUMN[f"u_{axis}"]]
@@ -131,7 +164,10 @@ def trace_from_bag(reader: BagReader, sample_time: float,
                 trace[i, COLUMN[f"f_hat_{axis}"]] = internal.f_hat
                 trace[i, COLUMN[f"g_hat_{axis}"]] = internal.g_hat
                 trace[i, COLUMN[f"u_p_{axis}"]] = internal.u_switch
-    return BagTrace(trace, np.array(ticks), contour, controller, sample_time)
+    span = ticks[-1] - min(setpoints) + 1
+    gaps = np.diff(np.array([min(setpoints) - 1, *ticks])) - 1
+    return BagTrace(trace, np.array(ticks), contour, controller, sample_time,
+                    missing_ticks=int(span - len(ticks)), largest_gap=int(gaps.max()))
 
 
 def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> bool:
@@ -157,24 +193,37 @@ def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
                 f"{bag_trace.contour or 'unnamed'} contour is not the path in the bag")
     metrics = trace_metrics(bag_trace.trace, bag_trace.sample_time, contour)
     metrics["ticks"] = len(bag_trace.ticks) - 1
+    if bag_trace.missing_ticks:
+        metrics["missing_ticks"] = bag_trace.missing_ticks
+        note = "; ".join(n for n in (note, (
+            f"{bag_trace.missing_ticks} tick(s) have no state or setpoint (largest gap "
+            f"{bag_trace.largest_gap}): the metrics are over the recorded ticks, so TV and HF "
+            "are approximate")) if n)
     return metrics, note
 
 
-def run_folder_preset(folder: Path, summary: dict) -> tuple[Preset, str]:
-    """The preset a run folder ran with: its params.yaml, else its preset by name."""
+def run_folder_preset(folder: Path, summary: dict,
+                      fallback: str | Path | Preset | None = None) -> tuple[Preset, str]:
+    """The preset a run folder ran with: its params.yaml; else ``fallback``, else the
+    preset of its name (with a note saying so)."""
     name = summary.get("preset") or folder.name
     params = folder / "params.yaml"
     if params.is_file():
         try:
             return dataclasses.replace(load_preset(params), name=name), ""
-        except PresetError as exc:     # e.g. a drive-bridge run: /stage holds the bridge's
-            problem = str(exc)
+        except PresetError as exc:
+            first = str(exc).split(" (known:")[0]
+            problem = (f"params.yaml is not a simulated stage's ({first}): a drive-bridge run?")
     else:
         problem = "no params.yaml"
     try:
-        return load_preset(name), f"parameters from preset {name!r} ({problem})"
+        if fallback is not None:
+            chosen = fallback if isinstance(fallback, Preset) else load_preset(fallback)
+        else:
+            chosen = load_preset(name)
     except PresetError as exc:
         raise BagError(f"{folder}: cannot tell the run's parameters: {problem}; {exc}") from exc
+    return chosen, f"parameters from preset {chosen.name!r}: {problem}"
 
 
 def run_folder(path: Path) -> tuple[dict, Path] | None:
@@ -192,8 +241,9 @@ def run_folder(path: Path) -> tuple[dict, Path] | None:
 def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run:
     """A run folder (``summary.json``, ``params.yaml``, ``bag/``) or a bare bag as a Run.
 
-    For a bare bag the parameters come from ``preset`` (default: reference); its sample
-    time must be the bag's.
+    A run folder uses its own ``params.yaml``; ``preset`` is used only where that is
+    missing or unreadable. For a bare bag the parameters come from ``preset`` (default:
+    reference). The sample time must be the bag's.
     """
     path = Path(path)
     if not path.exists():
@@ -204,11 +254,8 @@ def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run
         summary, bag_path = folder
         if not summary:
             notes.append("no summary.json (the run did not finish)")
-        if preset is None:
-            run_preset, note = run_folder_preset(path, summary)
-            notes.append(note)
-        else:
-            run_preset = preset if isinstance(preset, Preset) else load_preset(preset)
+        run_preset, note = run_folder_preset(path, summary, fallback=preset)
+        notes.append(note)
         kind = summary.get("mode") or run_preset.nodes["/stage"].get("mode", "run")
     else:
         summary, bag_path, kind = {}, path, "bag"
@@ -223,7 +270,8 @@ def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run
             raise BagError(f"{bag_path}: recorded at Ts = {ts * 1e3:g} ms but the "
                            f"{run_preset.name} preset has Ts = {run_preset.sample_time * 1e3:g} ms")
         kts = (run_preset.plant("x").force_constant, run_preset.plant("y").force_constant)
-        bag_trace = trace_from_bag(reader, ts, kts)
+        bag_trace = trace_from_bag(reader, ts, kts,
+                                   tuple(run_preset.nodes["/stage"]["joint_names"]))
     metrics, note = bag_run_metrics(bag_trace, run_preset)
     notes.append(note)
     contour = summary.get("contour") or bag_trace.contour or "unknown"
