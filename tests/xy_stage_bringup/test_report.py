@@ -60,5 +60,23 @@ def test_errors_are_clear(lockstep_run, tmp_path, capsys):
     assert main(["report", str(lockstep_run), str(lockstep_run), "--quiet",
                  "--out", str(tmp_path / "c")]) == 2
     assert "two runs for circle" in capsys.readouterr().err
+    (tmp_path / "used").mkdir()
+    (tmp_path / "used" / "report.md").write_text("an earlier report")
+    assert main(["report", str(lockstep_run), "--quiet", "--out", str(tmp_path / "used")]) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (tmp_path / "used" / "report.md").read_text() == "an earlier report"
     with pytest.raises(ValueError, match="nothing to report"):
         write_report([], tmp_path / "d", "empty")
+
+
+def test_runs_of_one_cell_from_two_folders_get_two_columns(lockstep_run, tmp_path):
+    import shutil
+    shutil.copytree(lockstep_run, tmp_path / "again")
+    assert main(["report", str(lockstep_run), str(tmp_path / "again"), "--quiet",
+                 "--out", str(tmp_path / "r")]) == 0
+    table = json.loads((tmp_path / "r" / "table.json").read_text())
+    assert table["columns"] == [f"sat [{lockstep_run.name}]", "sat [again]"]
+    cells = [table["cells"][c]["circle"] for c in table["columns"]]
+    assert cells[0]["ATE_um"] == cells[1]["ATE_um"]
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert text.count("### Preset `short`") == 2      # each folder's own parameter file

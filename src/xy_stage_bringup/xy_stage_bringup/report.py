@@ -45,13 +45,22 @@ def column_key(run: Run, runs: list[Run]) -> str:
     return f"{key} ({', '.join(extra)})" if extra else key
 
 
+def column_keys(runs: list[Run]) -> list[str]:
+    """``column_key`` of every run; where two runs of one contour would share a column,
+    their source folders tell them apart."""
+    keys = [column_key(r, runs) for r in runs]
+    cells = [(k, r.contour) for k, r in zip(keys, runs)]
+    return [f"{k} [{Path(r.source).name}]" if cells.count((k, r.contour)) > 1 else k
+            for k, r in zip(keys, runs)]
+
+
 def table_of(runs: list[Run]) -> dict:
     """{column: {contour: metrics}} plus the column and contour order."""
-    columns = list(dict.fromkeys(column_key(r, runs) for r in runs))
+    keys = column_keys(runs)
+    columns = list(dict.fromkeys(keys))
     contours = list(dict.fromkeys(r.contour for r in runs))
     cells: dict = {c: {} for c in columns}
-    for run in runs:
-        key = column_key(run, runs)
+    for key, run in zip(keys, runs):
         if run.contour in cells[key]:
             raise ValueError(f"two runs for {run.contour} / {key}: {cells[key][run.contour]['source']}"
                              f" and {run.source}; report them separately")
@@ -81,10 +90,10 @@ def markdown_table(table: dict) -> str:
 def conditions(runs: list[Run]) -> str:
     """The stage, feed, sampling and controller constants the numbers were measured under."""
     out = []
-    for name, preset in {r.preset.name: r.preset for r in runs}.items():
-        mine = [r for r in runs if r.preset.name == name]
+    for (name, path), preset in {(r.preset.name, r.preset.path): r.preset for r in runs}.items():
+        mine = [r for r in runs if (r.preset.name, r.preset.path) == (name, path)]
         stage = preset.nodes["/stage"]
-        out += [f"### Preset `{name}` ({preset.path})", "",
+        out += [f"### Preset `{name}` ({path})", "",
                 f"- Sampling: Ts = {preset.sample_time * 1e3:g} ms (zero-order hold), plant "
                 f"RK4 with {preset.substeps} sub-steps per sample.",
                 "", "| plant | x | y |", "|---|---:|---:|"]
@@ -102,14 +111,15 @@ def conditions(runs: list[Run]) -> str:
         for run in mine:
             t = run.column("t")
             ref = np.column_stack([run.column("ref_x"), run.column("ref_y")])
-            speed = np.linalg.norm(np.diff(ref, axis=0), axis=1) / preset.sample_time
+            speed = np.linalg.norm(np.diff(ref, axis=0), axis=1) / np.diff(t)   # gaps too
             contour_rows.append((run.contour, t[-1], float(speed.mean()), float(speed.max())))
         out += ["", "| feed | duration [s] | mean speed [mm/s] | peak speed [mm/s] |",
                 "|---|---:|---:|---:|"]
         for contour, duration, mean, peak in dict.fromkeys(contour_rows):
             out.append(f"| {contour} | {duration:g} | {mean * 1e3:.2f} | {peak * 1e3:.2f} |")
-        out += ["", "| controller (x axis) | k1 [1/s] | η [mm/s²] | D [mm/s²] | Δ [mm/s] "
-                "| r1 | r2 | r3 | fuzzy universe x [mm], x' [mm/s] |", "|---|" + "---:|" * 8]
+        out += ["", "| controller (x axis, controller units) | k1 | η | D | Δ | r1 | r2 | r3 "
+                "| M_f, M_g, M_p | ψ slope, breakpoint, ZO width | universe x, x' |",
+                "|---|" + "---:|" * 10]
         for law, run in {r.controller: r for r in mine}.items():
             try:
                 p = run.preset.controller("x", law)
@@ -117,7 +127,14 @@ def conditions(runs: list[Run]) -> str:
                 continue
             out.append(f"| {law} | {p.k1:g} | {p.eta:g} | {p.disturbance_bound:g} | "
                        f"{p.boundary_layer:g} | {p.r1:g} | {p.r2:g} | {p.r3:g} | "
+                       f"{p.bound_f:g}, {p.bound_g:g}, {p.bound_p:g} | "
+                       f"{p.psi_slope:.4g}, {p.psi_breakpoint:g}, {p.psi_zero_width:.4g} | "
                        f"{p.position_universe:.3g}, {p.velocity_universe:.3g} |")
+        units = {preset.controller("x", r.controller).length_unit for r in mine
+                 if r.controller in ("sgn", "sat", "afsmc")}
+        if units:
+            out.append(f"\nController units: length in {' / '.join(f'{u:g}' for u in sorted(units))}"
+                       " m (k1 in 1/s, η and D per s², Δ and the ψ breakpoint per s).")
         out.append("")
     return "\n".join(out)
 
@@ -162,8 +179,9 @@ def error_magnification(runs: list[Run]) -> float:
     return float(max(1.0, max(m * decade for m in (1, 2, 5) if m * decade <= wanted)))
 
 
-def plot_contour(runs: list[Run], path: Path) -> None:
-    """One figure per contour in the style of the paper's Fig. 4-11."""
+def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
+    """One figure per contour in the style of the paper's Fig. 4-11 (``labels``: the table
+    column of each run)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -178,12 +196,11 @@ def plot_contour(runs: list[Run], path: Path) -> None:
                label="reference")
     zoom_end = t0[-1] / 2 + ZOOM_WINDOW / 2
     magnify = error_magnification(runs)
-    for run in runs:
+    for run, label in zip(runs, labels):
         colour = COLOURS.get(run.controller)
         t = run.column("t")
         x, y = run.column("x"), run.column("y")
         rx, ry = run.column("ref_x"), run.column("ref_y")
-        label = column_key(run, runs)
         ax_x.plot(t, x * 1e3, color=colour, lw=1, label=label)
         ax_y.plot(t, y * 1e3, color=colour, lw=1, label=label)
         ax_xy.plot((rx + magnify * (x - rx)) * 1e3, (ry + magnify * (y - ry)) * 1e3,
@@ -204,7 +221,7 @@ def plot_contour(runs: list[Run], path: Path) -> None:
     for ax in axes.flat:
         ax.grid(True, alpha=0.3)
     ax_x.legend(fontsize=8)
-    fig.suptitle(f"{first.contour}: {', '.join(column_key(r, runs) for r in runs)}")
+    fig.suptitle(f"{first.contour}: {', '.join(labels)}")
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
@@ -215,6 +232,9 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
 
     if not runs:
         raise ValueError("nothing to report: no runs")
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} exists and is not empty; choose a new --out "
+                         "(reports are never overwritten)")
     out.mkdir(parents=True, exist_ok=True)
     table = table_of(runs)
     (out / "table.json").write_text(json.dumps(table, indent=2, default=float) + "\n")
@@ -223,7 +243,8 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
     for contour in tqdm(contours, desc="figures", unit="contour", disable=not progress,
                         file=sys.stderr):
         path = out / f"{contour}.png"
-        plot_contour([r for r in runs if r.contour == contour], path)
+        mine = [(r, k) for r, k in zip(runs, column_keys(runs)) if r.contour == contour]
+        plot_contour([r for r, _ in mine], [k for _, k in mine], path)
         figures.append(path.name)
     lines = [f"# {title}", "",
              f"{len(runs)} run(s); written {datetime.datetime.now():%Y-%m-%d %H:%M} by "
@@ -248,17 +269,16 @@ def batch_runs(preset_name: str, contours, controllers, progress: bool = True) -
     """Every contour x controller of a preset on the batch engine, with a progress bar."""
     from tqdm import tqdm
 
-    from xy_stage_bringup.batch import run_case
+    from xy_stage_bringup.batch import run_batch
     from xy_stage_bringup.presets import load_preset
     from xy_stage_bringup.runs import run_of_case
 
     preset = load_preset(preset_name)
-    cases = [(c, law) for c in contours for law in controllers]
-    runs = []
-    for contour, law in tqdm(cases, desc=f"batch {preset.name}", unit="case",
-                             disable=not progress, file=sys.stderr):
-        runs.append(run_of_case(run_case(preset, contour, law), preset))
-    return runs
+    with tqdm(total=len(contours) * len(controllers), desc=f"batch {preset.name}", unit="case",
+              disable=not progress, file=sys.stderr) as bar:
+        results, _ = run_batch(preset, contours, controllers,
+                               progress=lambda done, total: bar.update(done - bar.n))
+    return [run_of_case(case, preset) for case in results]
 
 
 def cmd_report(args) -> int:
