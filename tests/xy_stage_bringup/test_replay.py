@@ -78,3 +78,11 @@ def test_bad_bags_and_topics_are_named(recorded, tmp_path):
             replay(tmp_path / "empty", node=node)
     finally:
         h.close()
+
+
+@pytest.mark.parametrize("name", ["", "Odometry", "nav_msgs/Odometry"])
+def test_type_names_that_are_not_ros_2_are_named(name):
+    from xy_stage_bringup.replay import message_class
+    with pytest.raises(BagError, match="not a ROS 2 type name"):
+        message_class(name)
+    assert message_class("sensor_msgs/msg/JointState").__name__ == "JointState"

@@ -18,7 +18,12 @@ from xy_stage_bringup.bag import BagError, BagReader
 
 
 def message_class(type_name: str):
-    package, kind, name = type_name.split("/")
+    """The rclpy message class of a ROS type name ``package/msg/Name``."""
+    parts = type_name.split("/")
+    if len(parts) != 3 or not all(parts):
+        raise BagError(f"message type {type_name!r} in the bag is not a ROS 2 type name "
+                       "(package/msg/Name): it cannot be published")
+    package, kind, name = parts
     try:
         module = __import__(f"{package}.{kind}", fromlist=[name])
         return getattr(module, name)
