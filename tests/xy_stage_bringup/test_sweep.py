@@ -140,6 +140,7 @@ def test_dask_cluster_on_loopback_gives_the_same_rows(preset, serial_rows, tmp_p
     (dict(mass_change=(-1.0, 0.5)), "mass_change"),
     (dict(load=(0.5, -0.5)), "low <= high"),
     (dict(encoder_resolutions=()), "encoder_resolutions"),
+    (dict(seed=-1), "seed: a non-negative integer"),
 ])
 def test_bad_spec_is_a_clear_error(changes, message):
     with pytest.raises(SweepError, match=message):

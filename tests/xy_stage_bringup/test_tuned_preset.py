@@ -64,10 +64,6 @@ def test_tuned_constants_follow_their_derivation(tuned, axis):
     assert c.bound_p == pytest.approx(eta_d, rel=1e-12)
     assert c.position_width == c.position_universe / 4
     assert c.velocity_width == c.velocity_universe / 4
-    # sgn and sat of the same preset run at the same slope and current limit
-    for law in ("sgn", "sat"):
-        other = tuned.controller(axis, law)
-        assert (other.k1, other.current_limit) == (c.k1, c.current_limit)
 
 
 def test_afsmc_tracks_better_and_chatters_less_than_sgn_and_sat(results):
@@ -86,3 +82,20 @@ def test_targets_of_the_issue_are_met(results):
     assert np.mean(ate) <= ATE_TARGET_UM
     assert max(tv) <= TV_TARGET_A_PER_S
     assert max(results[(c, "afsmc")]["peak_current_A"] for c in CONTOUR_NAMES) < 10.0
+
+
+@pytest.mark.parametrize("law", ["sgn", "sat"])
+def test_sgn_and_sat_run_at_the_tuned_slope_and_current_limit(law):
+    """What the batch engine ran: s = -(k1 e + e') with the tuned k1, |u| within the limit."""
+    from xy_stage_bringup.batch import contour_reference, run_case
+
+    tuned = load_preset("tuned")
+    k1, limit = tuned.controller("x").k1, tuned.controller("x").current_limit
+    case = run_case(tuned, "circle", law)
+    reference, _ = contour_reference(tuned, "circle")
+    unit = tuned.controller("x", law).length_unit
+    e = (case.column("ref_x") - case.column("meas_x")) / unit
+    e_dot = (reference[:, 2] - case.column("vx")) / unit
+    assert np.allclose(case.column("s_x"), -(k1 * e + e_dot), rtol=1e-9, atol=1e-9)
+    assert not np.allclose(case.column("s_x"), -(10.0 * e + e_dot), rtol=1e-3, atol=1e-3)
+    assert np.abs(case.column("u_x")).max() <= limit

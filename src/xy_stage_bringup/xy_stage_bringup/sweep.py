@@ -21,7 +21,7 @@ What one scenario draws (uniformly within the ``SweepSpec`` ranges):
                        the preset's sinusoid, an amplitude of 0 keeps it;
 * ``cross_coupling_x/_y``  force from the other axis as a fraction of its Kt i_q*, added
                        to the preset's;
-* ``encoder_resolution``  one of the given encoder steps [m] (0: exact), both axes.
+* ``encoder_resolution``  one of the given encoder steps [m] (0: the preset's own), both axes.
 
 A zero-width range draws exactly its value, so a spec with every range at zero and the
 encoder choice 0 runs the preset's own plant (bit-identical to ``batch.run_case``).
@@ -108,6 +108,8 @@ class SweepSpec:
                 not (0.0 <= r <= 1.0) for r in self.encoder_resolutions):
             raise SweepError("encoder_resolutions: give one or more steps in [0, 1] m, "
                              f"got {self.encoder_resolutions!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise SweepError(f"seed: a non-negative integer, got {self.seed!r}")
         _check_names(self.contours, CONTOUR_NAMES, "contour")
         _check_names(self.controllers, CONTROLLER_NAMES, "controller")
 
@@ -268,7 +270,11 @@ def run_sweep(preset: Preset, spec: SweepSpec, executor: concurrent.futures.Exec
                        for i, task in enumerate(tasks)}
             try:
                 for future in concurrent.futures.as_completed(futures):
-                    results[futures[future]] = future.result()
+                    try:
+                        results[futures[future]] = future.result()
+                    except (ImportError, ModuleNotFoundError) as exc:
+                        raise SweepError(f"a worker cannot import this project ({exc}): run "
+                                         "the workers from this project's .venv") from exc
                     bar.update(len(results[futures[future]]))
             except BaseException:
                 for future in futures:
@@ -332,7 +338,12 @@ def dask_executor(address: str, timeout: float = 10.0, preset: Preset | None = N
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"the Dask scheduler at {address} has no worker "
                              f"(waited {timeout:g} s)") from exc
-        client.run(warm_up, preset)
+        try:
+            client.run(warm_up, preset)
+        except Exception as exc:
+            raise SweepError(f"the Dask workers at {address} could not run the batch engine "
+                             f"({type(exc).__name__}: {exc}); are they started from this "
+                             "project's .venv?") from exc
         yield client.get_executor()
     finally:
         client.close()
@@ -525,7 +536,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     sweep.add_argument("--encoder-resolutions", type=_float_list,
                        default=spec.encoder_resolutions, metavar="LIST",
                        help="encoder steps to choose from [m], comma-separated "
-                            "(default 0,1e-7,1e-6,5e-6; 0: exact)")
+                            "(default 0,1e-7,1e-6,5e-6; 0 keeps the preset's encoder)")
     where = sweep.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                        metavar="N", help="local workers (default: the CPU count, "
