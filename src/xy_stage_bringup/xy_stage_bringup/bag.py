@@ -86,6 +86,7 @@ class BagReader:
     read record by record up to its last complete chunk (``truncated`` is then True and
     ``note`` says what was lost). ``connections`` are rosbags ``Connection`` tuples either
     way, and ``messages()`` yields (connection, timestamp_ns, raw CDR) in timestamp order.
+    A recovered file is held in memory (a 10 s run is about 8 MB).
     """
 
     def __init__(self, path: Path):
