@@ -237,3 +237,30 @@ def test_following_error_stops_the_drive(link):
     elapsed = time_to_safe_state(tester)
     tester.node.destroy_publisher(publisher)  # its transient-local history must not outlive us
     assert elapsed is not None and "following error on axis x" in tester.status.message
+
+
+def test_a_restarted_drive_faults_and_comes_back_after_reset():
+    port = free_udp_port()
+    first = start_emulator(port, "--command-timeout", str(TIMEOUT))
+    second = None
+    link = BridgeLink(f"udp://127.0.0.1:{port}", timeout=TIMEOUT)
+    try:
+        assert link.enable_and_move(1.0) is None
+        before = link.bridge.state_sequence
+        first.kill()
+        first.communicate(timeout=10)
+        second = start_emulator(port, "--command-timeout", str(TIMEOUT))
+        tester = link.tester
+        assert tester.spin_for(5.0, lambda: link.bridge.stats.drive_restarts == 1)
+        assert tester.spin_for(2.0, lambda: tester.level() == ERROR and tester.at_rest())
+        assert "drive restarted" in link.bridge.bridge_fault or \
+            "drive silent" in link.bridge.bridge_fault     # whichever it noticed first
+        assert link.bridge.state_sequence < before        # it follows the new numbering
+        assert link.enable_and_move(1.0) is None          # reset + enable: moving again
+        assert link.bridge.stats.drive_restarts == 1
+    finally:
+        link.close()
+        for process in (first, second):
+            if process is not None and process.poll() is None:
+                process.terminate()
+                process.communicate(timeout=10)

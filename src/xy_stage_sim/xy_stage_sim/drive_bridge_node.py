@@ -55,6 +55,7 @@ class BridgeStats:
         self.states = 0
         self.bad_packets = 0          # CRC or format errors
         self.stale_states = 0         # repeated or older sequence numbers
+        self.drive_restarts = 0       # the drive's sequence and tick started again
         self.lost_states = 0          # gaps in the state sequence
         self.commands_sent = 0
         self.late_commands = 0        # answers to states more than LATE_TICKS old
@@ -82,6 +83,7 @@ class BridgeStats:
                 "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
                 "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
                 "stale_packets": self.stale_states,
+                "drive_restarts": self.drive_restarts,
                 "latency_p50_us": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
                 "latency_max_us": float(lat.max()) if lat.size else None,
@@ -200,6 +202,22 @@ class DriveBridgeNode(Node):
                 return
             self.on_state_packet(data)
 
+    RESTART_GAP = 100        # states this far behind, their tick behind too: a restarted drive
+
+    def on_drive_restart(self, state) -> None:
+        """The drive started again (its sequence and tick went back): it lost its session
+        and comes back disabled. Fault (motion stopped until reset), then follow its new
+        numbering and clock so that a reset and an enable bring it back."""
+        self.stats.drive_restarts += 1
+        reason = (f"drive restarted: its state sequence went from {self.state_sequence} to "
+                  f"{state.sequence} and its tick from {self.drive_tick} to {state.tick}")
+        if self.bridge_fault is not None:
+            self.get_logger().warning(f"{reason} (fault already set: {self.bridge_fault})")
+        self.set_fault(reason)
+        self.state_sequence = state.sequence - 1
+        self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
+        self.received_ns.clear()
+
     def on_state_packet(self, data: bytes) -> None:
         now = time.monotonic_ns()
         try:
@@ -209,8 +227,11 @@ class DriveBridgeNode(Node):
             return
         with self.lock:
             if state.sequence <= self.state_sequence:
-                self.stats.stale_states += 1
-                return
+                if self.state_sequence - state.sequence <= self.RESTART_GAP \
+                        or state.tick >= self.drive_tick:
+                    self.stats.stale_states += 1
+                    return
+                self.on_drive_restart(state)
             if self.state_sequence and state.sequence > self.state_sequence + 1:
                 self.stats.lost_states += state.sequence - self.state_sequence - 1
             self.state_sequence = state.sequence
