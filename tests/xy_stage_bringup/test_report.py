@@ -6,7 +6,7 @@ import pytest
 from xy_stage_bringup.batch import run_batch, run_case
 from xy_stage_bringup.cli import main
 from xy_stage_bringup.presets import load_preset
-from xy_stage_bringup.report import batch_runs, write_report
+from xy_stage_bringup.report import COLOURS, batch_runs, line_colours, write_report
 from xy_stage_bringup.resim import resimulate
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -80,3 +80,10 @@ def test_runs_of_one_cell_from_two_folders_get_two_columns(lockstep_run, tmp_pat
     assert cells[0]["ATE_um"] == cells[1]["ATE_um"]
     text = (tmp_path / "r" / "report.md").read_text()
     assert text.count("### Preset `short`") == 2      # each folder's own parameter file
+
+
+def test_every_line_of_a_figure_has_its_own_colour(short_preset):
+    runs = batch_runs(short_preset, ("circle",), ("afsmc", "sgn"), progress=False)
+    colours = line_colours(runs + runs + runs)
+    assert colours[:2] == [COLOURS["afsmc"], COLOURS["sgn"]]   # the controller's own colour first
+    assert len(set(colours)) == len(colours)

@@ -31,6 +31,8 @@ TABLE_KEYS = (("ATE_um", "ATE E_M [µm]"), ("TESD_um", "TESD E_STD [µm]"),
               ("contour_error_um", "contour error [µm]"), ("max_error_um", "max error [µm]"),
               ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* > 50 Hz [mA]"))
 COLOURS = {"sgn": "tab:red", "sat": "tab:orange", "afsmc": "tab:blue"}
+SPARE_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
+                 "tab:gray")
 ERROR_SHARE = 0.1          # the XY figure magnifies the largest error to ~10 % of the path
 ZOOM_WINDOW = 0.1          # [s] of the current command shown in the zoomed panel
 BREAKAWAY_DISPLACEMENT = 1e-6   # [m]: a stage that moved less never broke away
@@ -179,6 +181,20 @@ def error_magnification(runs: list[Run]) -> float:
     return float(max(1.0, max(m * decade for m in (1, 2, 5) if m * decade <= wanted)))
 
 
+def line_colours(runs: list[Run]) -> list[str]:
+    """A colour per run: the controller's own colour for its first run, a spare colour for
+    every further run (two AFSMC columns must not look alike)."""
+    colours, used = [], set()
+    spare = iter(SPARE_COLOURS * (len(runs) // len(SPARE_COLOURS) + 1))
+    for run in runs:
+        colour = COLOURS.get(run.controller)
+        if colour is None or colour in used:
+            colour = next(spare)
+        used.add(colour)
+        colours.append(colour)
+    return colours
+
+
 def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
     """One figure per contour in the style of the paper's Fig. 4-11 (``labels``: the table
     column of each run)."""
@@ -196,8 +212,10 @@ def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
                label="reference")
     zoom_end = t0[-1] / 2 + ZOOM_WINDOW / 2
     magnify = error_magnification(runs)
-    for run, label in zip(runs, labels):
-        colour = COLOURS.get(run.controller)
+    # In the current panels the most chattering line goes at the bottom, so smooth ones stay visible.
+    variation = [np.nansum(np.abs(np.diff(run.column("u_x")))) for run in runs]
+    layer = {i: rank for rank, i in enumerate(np.argsort(variation)[::-1])}
+    for i, (run, label, colour) in enumerate(zip(runs, labels, line_colours(runs))):
         t = run.column("t")
         x, y = run.column("x"), run.column("y")
         rx, ry = run.column("ref_x"), run.column("ref_y")
@@ -206,10 +224,10 @@ def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
         ax_xy.plot((rx + magnify * (x - rx)) * 1e3, (ry + magnify * (y - ry)) * 1e3,
                    color=colour, lw=1, label=label)
         ax_err.plot(t, np.hypot(rx - x, ry - y) * 1e6, color=colour, lw=0.8, label=label)
-        ax_u.plot(t, run.column("u_x"), color=colour, lw=0.5, label=label)
+        ax_u.plot(t, run.column("u_x"), color=colour, lw=0.5, label=label, zorder=2 + layer[i])
         window = (t >= zoom_end - ZOOM_WINDOW) & (t <= zoom_end)
         ax_zoom.step(t[window], run.column("u_x")[window], where="post", color=colour, lw=0.8,
-                     label=label)
+                     label=label, zorder=2 + layer[i])
     ax_x.set(title="X response", xlabel="t [s]", ylabel="x [mm]")
     ax_y.set(title="Y response", xlabel="t [s]", ylabel="y [mm]")
     ax_xy.set(title=f"XY path, error magnified ×{magnify:g}", xlabel="x [mm]", ylabel="y [mm]")
