@@ -1,4 +1,7 @@
-"""Test helper: copy a bag, leaving out some messages (a bag with gaps, or without a topic)."""
+"""Test helpers for bags: copy one leaving out some messages (a bag with gaps, or without a
+topic), rewrite one, check a real-time bag's time base."""
+import time
+
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
 from xy_stage_bringup.bag import typestore
@@ -38,3 +41,11 @@ def rewrite_bag(source, target, topic, change):
             writer.write(out[c.id], t, data)
         writer.close()
     return target
+
+
+def assert_one_wall_clock_time_base(bag):
+    """Every message of a real-time bag is stamped on the wall clock (a diagnostic stamped 0
+    before the start once made the bag span 57 years and froze replay)."""
+    with Reader(bag) as reader:
+        assert abs(reader.start_time / 1e9 - time.time()) < 3600
+        assert reader.duration < 60e9

@@ -140,3 +140,39 @@ def test_not_a_bag(tmp_path):
     (tmp_path / "notes.txt").write_text("hello")
     with pytest.raises(BagError, match="not a readable rosbag2 bag"):
         BagReader(tmp_path / "notes.txt")
+
+
+def test_damaged_chunk_in_a_bag_with_metadata_is_a_clear_error(tmp_path):
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    bag = write_bag(tmp_path / "bag")
+    with open(bag / "bag.mcap", "rb") as f:
+        starts = []
+        position = f.tell()
+        for record in StreamReader(f, emit_chunks=True, skip_magic=False).records:
+            if isinstance(record, Chunk):
+                starts.append(position)
+            position = f.tell()
+    data = bytearray((bag / "bag.mcap").read_bytes())
+    data[starts[1]:starts[1] + 64] = b"\xff" * 64          # the second chunk's header
+    (bag / "bag.mcap").write_bytes(bytes(data))
+    with pytest.raises(BagError, match=r"damaged: reading stopped after \d+ messages"):
+        positions(bag)
+
+
+def test_a_file_that_is_not_mcap_is_named(tmp_path):
+    (tmp_path / "x.mcap").write_text("hello\n")
+    with pytest.raises(BagError, match="x.mcap is not an MCAP file"):
+        BagReader(tmp_path / "x.mcap")
+
+
+def test_truncation_note_says_how_much_was_kept(tmp_path):
+    bag = write_bag(tmp_path / "bag")
+    data = (bag / "bag.mcap").read_bytes()
+    (bag / "bag.mcap").write_bytes(data[:len(data) // 2])
+    (bag / "metadata.yaml").unlink()
+    with BagReader(bag) as reader:
+        kept = sum(1 for _ in reader.messages())
+        assert f"after {kept} messages" in reader.note
+        assert "ends in the middle of a record" in reader.note

@@ -2,6 +2,7 @@
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -11,6 +12,9 @@ from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy, free_udp_port
 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_tools import assert_one_wall_clock_time_base  # noqa: E402
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
 # that repeats three times is real, a single one may be the machine.
@@ -93,6 +97,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
     assert bridge["outcome"] == "finished" and sim["outcome"] == "finished", (bridge, sim)
     assert not bridge["fault"] and not sim["fault"], (bridge["fault"], sim["fault"])
     assert bridge["realtime"]["missing_commands"] < 0.5 * bridge["realtime"]["ticks"]
+    assert_one_wall_clock_time_base(tmp_path / "bridge" / "bag")
     # real time on this VM is noisy (stalls of up to ~100 ms, and in one process the stage
     # shares the GIL with every node): the bridge must track no worse than the simulated
     # stage in real time, and stay near the deterministic lockstep result

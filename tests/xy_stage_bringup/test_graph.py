@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,9 @@ from xy_stage_bringup.bag import read_messages, recorded_topics
 from xy_stage_bringup.batch import COLUMN, run_case
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_tools import assert_one_wall_clock_time_base  # noqa: E402
 
 
 def graph_run(preset_path, out, controller="afsmc", contour="star", **kwargs):
@@ -134,6 +138,8 @@ def test_realtime_run_reports_timing(short_preset, tmp_path):
     assert 500 < rt["tick_rate_hz"] < 1100
     assert rt["latency_p50_us"] is not None and rt["latency_p50_us"] > 0
     assert summary["max_error_um"] < 5000.0           # it tracks, if less well than lockstep
+    assert_one_wall_clock_time_base(tmp_path / "rt" / "bag")
+
 
 
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM

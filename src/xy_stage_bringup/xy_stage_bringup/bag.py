@@ -15,6 +15,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from stage_contract import topics
 
 STAGE_TYPES = ("ContourSetpoint", "AxisCommand", "ControllerState")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def recorded_topics() -> list[tuple[str, str]]:
@@ -136,6 +137,11 @@ class BagReader:
                                         MessageDefinitionFormat)
         from rosbags.rosbag2.metadata import parse_qos
 
+        with open(mcap_file, "rb") as f:
+            magic = f.read(len(MCAP_MAGIC))
+        if magic != MCAP_MAGIC:
+            raise BagError(f"{self.path}: {mcap_file.name} is not an MCAP file (it does not "
+                           "start with the MCAP magic bytes)")
         schemas, connections, messages = {}, {}, []
         complete = False
         try:
@@ -156,8 +162,11 @@ class BagReader:
                         messages.append((record.log_time, record.channel_id, record.data))
             complete = True
         except Exception as exc:   # McapError, EOFError, struct.error, ...: where it was cut
-            lost = f"{type(exc).__name__}: {exc}".rstrip(": ")
-            self.note += f"read up to its last complete chunk ({lost})"
+            self.note += (f"the file is cut or damaged after {len(messages)} messages "
+                          f"({cut_reason(exc)}); read up to its last complete chunk")
+            if messages:
+                span = (max(m[0] for m in messages) - min(m[0] for m in messages)) / 1e9
+                self.note += f", {span:.3f} s of data"
         if not connections:
             raise BagError(f"{self.path}: no complete MCAP chunk to read ({self.note.rstrip('; ')})")
         self.truncated = not complete
@@ -171,7 +180,14 @@ class BagReader:
         """(connection, timestamp_ns, raw CDR bytes) of ``connections`` (default: all)."""
         wanted = self.connections if connections is None else connections
         if self._reader is not None:
-            yield from self._reader.messages(connections=wanted)
+            count = 0
+            try:
+                for item in self._reader.messages(connections=wanted):
+                    yield item
+                    count += 1
+            except Exception as exc:   # rosbags / mcap on a damaged chunk: struct, overflow...
+                raise BagError(f"{self.path}: damaged: reading stopped after {count} messages "
+                               f"({cut_reason(exc)})") from exc
             return
         by_id = {c.id: c for c in wanted}
         for timestamp, channel, data in self._recovered:
@@ -204,6 +220,17 @@ class BagReader:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def cut_reason(exc: Exception) -> str:
+    """What a reader's exception says about the file, in words."""
+    import struct
+
+    from mcap.exceptions import EndOfFile
+    if isinstance(exc, (EOFError, EndOfFile, struct.error)):
+        return "the file ends in the middle of a record"
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def deserializer(connection):

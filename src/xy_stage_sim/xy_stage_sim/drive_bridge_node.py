@@ -398,6 +398,8 @@ class DriveBridgeNode(Node):
         if self.origin_ns is not None:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
                 self.origin_ns + self.drive_tick * self.sample_ns, 1_000_000_000)
+        else:      # no drive time yet: the wall clock, so a bag's time base stays one
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
         msg.status = [DiagnosticStatus(level=level, name="xy_stage_sim: drive bridge",
                                        message=message, hardware_id="xy_stage_sim",
                                        values=[KeyValue(key=k, value=str(v))

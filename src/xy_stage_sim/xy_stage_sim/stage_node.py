@@ -312,7 +312,11 @@ class StageNode(Node):
     def publish_diagnostics(self) -> None:
         self.last_diag_wall_ns = time.monotonic_ns()
         msg = DiagnosticArray()
-        self.set_stamp(msg.header.stamp, self.tick)
+        if self.mode == "realtime" and not self.started:
+            # no time origin yet: the wall clock, as the stamps after the start will be
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+        else:
+            self.set_stamp(msg.header.stamp, self.tick)
         msg.status = [self.diagnostics()]
         self.diag_pub.publish(msg)
 
