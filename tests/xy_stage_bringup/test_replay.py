@@ -8,9 +8,10 @@ from xy_stage_bringup.bag import BagError
 from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.recorder import RecorderNode
-from xy_stage_bringup.replay import replay
+from xy_stage_bringup.replay import check_rate, replay
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_tools import copy_bag_without  # noqa: E402
 from ros_harness import Harness  # noqa: E402
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
@@ -86,3 +87,72 @@ def test_type_names_that_are_not_ros_2_are_named(name):
     with pytest.raises(BagError, match="not a ROS 2 type name"):
         message_class(name)
     assert message_class("sensor_msgs/msg/JointState").__name__ == "JointState"
+
+
+def test_stop_ends_a_long_wait_promptly(recorded):
+    import time
+    h = Harness()
+    try:
+        node = h.node("replay")
+        start = time.monotonic()
+        sent = replay(recorded, rate=0.001, topics=["/joint_states"], node=node,
+                      stop=lambda: time.monotonic() - start > 0.3)
+        elapsed = time.monotonic() - start
+    finally:
+        h.close()
+    assert sent == 1                       # the second message is due 1 s later
+    assert elapsed < 0.6
+
+
+def test_a_run_folder_replays_its_bag(recorded):
+    h = Harness()
+    try:
+        sent = replay(recorded.parent, rate=0.0, topics=["/setpoint"], node=h.node("replay"))
+    finally:
+        h.close()
+    assert sent == 301
+
+
+def test_a_topic_without_messages_is_an_error_even_looping(recorded, tmp_path):
+    copy_bag_without(recorded, tmp_path / "quiet", "/diagnostics", drop=lambda m: True)
+    h = Harness()
+    try:
+        node = h.node("replay")
+        with pytest.raises(BagError, match="no messages to replay on /diagnostics"):
+            replay(tmp_path / "quiet", rate=0.0, topics=["/diagnostics"], loop=True, node=node)
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize("rate", [-1.0, float("nan"), float("inf")])
+def test_rates_that_mean_nothing_are_refused(rate):
+    with pytest.raises(ValueError, match="rate must be a finite number > 0"):
+        check_rate(rate)
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["--rate", "nan"], "rate must be a finite number"),
+    (["--topics", "/setpoint,"], "give topic names separated by commas"),
+])
+def test_cli_refuses_bad_arguments(recorded, capsys, arguments, message):
+    from xy_stage_bringup.cli import main
+    assert main(["replay", str(recorded), *arguments]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_ctrl_c_while_waiting_ends_the_replay_as_interrupted(recorded):
+    import os
+    import signal
+    import subprocess
+    import time
+    process = subprocess.Popen(
+        [sys.executable, "-m", "xy_stage_bringup.cli", "replay", str(recorded), "--rate", "0.001",
+         "--domain-id", os.environ["ROS_DOMAIN_ID"]],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = process.stdout.readline()
+    assert f"on ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}" in first
+    time.sleep(2.0)                        # past the subscriber wait, into the 1000x slow pacing
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=5)
+    assert process.returncode == 1, err
+    assert "interrupted: replayed" in out

@@ -229,14 +229,18 @@ def build_parser() -> argparse.ArgumentParser:
     emu.set_defaults(func=cmd_drive_emulator)
 
     rep = sub.add_parser("replay", help="republish a recorded bag on its original topics")
-    rep.add_argument("bag", help="a rosbag2 folder, e.g. runs/<run>/bag")
-    rep.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: real speed)")
+    rep.add_argument("bag", help="a rosbag2 folder or .mcap file, or a run folder (its bag/)")
+    rep.add_argument("--rate", type=float, default=1.0,
+                     help="speed factor > 0 (default 1: real speed)")
     rep.add_argument("--fast", action="store_true", help="as fast as possible")
     rep.add_argument("--topics", help="comma-separated topics (default: all)")
     rep.add_argument("--loop", action="store_true", help="start again at the end")
-    rep.add_argument("--domain-id", type=int, default=None)
+    rep.add_argument("--domain-id", type=int, default=None,
+                     help="ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID if set, "
+                          "else a free one; printed at the start)")
     rep.add_argument("--discovery-range", default="LOCALHOST",
-                     choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"))
+                     choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
+                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine only)")
     rep.set_defaults(func=lambda a: __import__("xy_stage_bringup.replay",
                                                fromlist=["cmd_replay"]).cmd_replay(a))
 

@@ -1,6 +1,6 @@
 """Replay a recorded bag on its original topics (raw CDR, the recorded QoS and stamps).
 
-    xystage replay BAG [--rate R | --fast] [--topics /joint_states,/setpoint] [--loop]
+    xystage replay BAG_OR_RUN [--rate R | --fast] [--topics /joint_states,/setpoint] [--loop]
 
 Messages go out in the bag's order, paced by their bag timestamps: at real speed
 (``rate`` 1), faster or slower (``rate`` R), or as fast as possible (``rate`` 0; ROS 2 has
@@ -10,6 +10,7 @@ follow it.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -47,11 +48,31 @@ def qos_of(connection):
     return QOS_OF_TOPIC.get(connection.topic, ros.COMMAND_QOS)
 
 
+def check_rate(rate: float) -> float:
+    """A replay speed factor: finite and > 0 (0 means as fast as possible, ``--fast``)."""
+    if not (math.isfinite(rate) and rate >= 0):
+        raise ValueError(f"rate must be a finite number > 0 (0: as fast as possible), got {rate}")
+    return rate
+
+
+def bag_of(path: Path) -> Path:
+    """The bag to read: ``path`` itself, or the ``bag/`` of a run folder."""
+    path = Path(path)
+    if path.is_dir() and not (path / "metadata.yaml").exists() \
+            and not any(path.glob("*.mcap")) and (path / "bag").is_dir():
+        return path / "bag"
+    return path
+
+
 def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,
            node=None, spin=None, stop=lambda: False, wait_for_subscribers: float = 0.0) -> int:
-    """Publish the bag's messages; returns how many were sent. ``node``: the rclpy node to
-    publish from (created by the caller); ``spin(seconds)``: called while waiting;
-    ``wait_for_subscribers``: first wait up to this long until every topic has one."""
+    """Publish the bag's messages; returns how many were sent. ``bag``: a bag or a run
+    folder; ``node``: the rclpy node to publish from (created by the caller);
+    ``spin(seconds)``: called while waiting; ``stop()``: polled at least every 10 ms, true
+    ends the replay; ``wait_for_subscribers``: first wait up to this long until every topic
+    has one."""
+    check_rate(rate)
+    bag = bag_of(bag)
     reader = BagReader(bag)
     if reader.truncated:
         print(f"xystage replay: warning: {bag}: {reader.note}", file=sys.stderr)
@@ -74,6 +95,7 @@ def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: 
         while True:
             first_stamp = None
             start = time.monotonic()
+            sent_before = sent
             for connection, timestamp, data in reader.messages(connections=connections):
                 if stop():
                     return sent
@@ -82,6 +104,8 @@ def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: 
                 if rate > 0:
                     due = start + (timestamp - first_stamp) / 1e9 / rate
                     while time.monotonic() < due:
+                        if stop():
+                            return sent
                         if spin is not None:
                             spin(min(0.01, due - time.monotonic()))
                         else:
@@ -91,6 +115,9 @@ def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: 
                 if rate <= 0 and spin is not None and sent % 5 == 0:
                     spin(0.0)        # let subscribers in this process drain (ROS 2 has no
                                      # back-pressure: a slow subscriber loses old messages)
+            if sent == sent_before:
+                raise BagError(f"{bag}: no messages to replay on "
+                               f"{', '.join(sorted(c.topic for c in connections)) or 'any topic'}")
             if not loop:
                 return sent
     finally:
@@ -101,22 +128,42 @@ def cmd_replay(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from xy_stage_bringup.ros_env import isolate
-    isolate(args.domain_id, args.discovery_range)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    import os
     import signal
+
+    from xy_stage_bringup.ros_env import isolate
+    try:
+        rate = 0.0 if args.fast else check_rate(args.rate)
+        selected = None
+        if args.topics is not None:
+            selected = [t.strip() for t in args.topics.split(",")]
+            if not all(selected):
+                raise ValueError(f"--topics {args.topics!r}: give topic names separated by "
+                                 "commas, e.g. /joint_states,/setpoint")
+    except ValueError as exc:
+        print(f"xystage: error: {exc}", file=sys.stderr)
+        return 2
+    # the domain the user's ROS tools listen on: --domain-id, else ROS_DOMAIN_ID, else a free one
+    domain = args.domain_id
+    if domain is None and os.environ.get("ROS_DOMAIN_ID", "").strip().isdigit():
+        domain = int(os.environ["ROS_DOMAIN_ID"])
+    domain = isolate(domain, args.discovery_range)
+    print(f"replaying {args.bag} on ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}",
+          flush=True)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
     node = rclpy.create_node("replay")
     try:
-        selected = [t.strip() for t in args.topics.split(",")] if args.topics else None
-        sent = replay(Path(args.bag), 0.0 if args.fast else args.rate, selected, args.loop,
+        sent = replay(Path(args.bag), rate, selected, args.loop,
                       node=node, stop=lambda: bool(stopping), wait_for_subscribers=1.0)
+        if stopping:
+            print(f"interrupted: replayed {sent} messages from {args.bag}")
+            return 1
         print(f"replayed {sent} messages from {args.bag}")
         return 0
     except BagError as exc:
-        import sys
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     finally:
