@@ -49,3 +49,27 @@ def assert_one_wall_clock_time_base(bag):
     with Reader(bag) as reader:
         assert abs(reader.start_time / 1e9 - time.time()) < 3600
         assert reader.duration < 60e9
+
+
+def rechunk_mcap(source, target, chunk_size: int):
+    """A copy of the MCAP file ``source`` written in chunks of about ``chunk_size`` bytes
+    (no compression), so that cutting it keeps some chunks whole."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    with open(source, "rb") as f_in, open(target, "wb") as f_out:
+        reader = make_reader(f_in)
+        writer = McapWriter(f_out, chunk_size=chunk_size, compression=CompressionType.NONE)
+        writer.start(profile="ros2")
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id], channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.finish()

@@ -16,7 +16,7 @@ from xy_stage_bringup.resim import resimulate
 from xy_stage_bringup.runs import load_run
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import copy_bag_without  # noqa: E402
+from bag_tools import copy_bag_without, rechunk_mcap  # noqa: E402
 
 
 def fields(bag, topic, names):
@@ -90,3 +90,50 @@ def test_a_failure_half_way_leaves_nothing(lockstep_run, tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         resimulate(lockstep_run, out=tmp_path / "runs" / "what-if", rerun=False)
     assert list((tmp_path / "runs").iterdir()) == []
+
+
+def test_a_cut_source_is_resimulated_over_the_ticks_it_recorded(lockstep_run, tmp_path, capsys):
+    source = tmp_path / "cut"
+    shutil.copytree(lockstep_run, source)
+    (source / "summary.json").unlink()                 # as a killed run leaves it
+    mcap = next((source / "bag").glob("*.mcap"))
+    rechunk_mcap(next((lockstep_run / "bag").glob("*.mcap")), mcap, chunk_size=16_384)
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:len(data) // 2])
+    summary = resimulate(source, out=tmp_path / "again", rerun=False)
+    assert "the source bag is cut" in summary["note"]
+    assert "the source bag is cut" in capsys.readouterr().err
+    # same parameters and controller over the same ticks: the recorded numbers come back
+    for key in ("ATE_um", "TESD_um", "TV_A_per_s"):
+        assert summary[key] == summary["source_metrics"][key], key
+    assert summary["ATE_um"] != load_run(lockstep_run).metrics["ATE_um"]   # a shorter window
+
+
+def test_resim_folder_is_readable_like_a_run_folder(lockstep_run, tmp_path):
+    import os
+    import stat
+    resimulate(lockstep_run, out=tmp_path / "again", rerun=False)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE((tmp_path / "again").stat().st_mode) == 0o777 & ~umask
+
+
+def test_sigterm_during_resim_leaves_nothing(lockstep_run, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "resim",
+                                str(lockstep_run), "--out", str(tmp_path / "runs" / "x")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (tmp_path / "runs").is_dir():
+        time.sleep(0.005)            # the work folder appears once the simulation has run
+    process.send_signal(signal.SIGTERM)
+    out, err = process.communicate(timeout=30)
+    listing = list((tmp_path / "runs").iterdir()) if (tmp_path / "runs").is_dir() else []
+    if process.returncode == 0:      # it finished before the signal came: a whole folder
+        assert [p.name for p in listing] == ["x"]
+    else:
+        assert process.returncode == 130 and "interrupted; nothing was written" in err, err
+        assert listing == []

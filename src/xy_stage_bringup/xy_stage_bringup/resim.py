@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -77,6 +78,14 @@ def read_setpoints(reader: BagReader) -> RecordedSetpoints:
                        for m in msgs], dtype=np.int64)
     return RecordedSetpoints(ticks, stamps, reference, msgs[0].contour,
                              [(by_tick[k][1], by_tick[k][2]) for k in ticks])
+
+
+def setpoints_up_to(setpoints: RecordedSetpoints, last_tick: int) -> RecordedSetpoints:
+    """The setpoints of ticks <= ``last_tick``."""
+    keep = setpoints.ticks <= last_tick
+    return RecordedSetpoints(setpoints.ticks[keep], setpoints.stamps_ns[keep],
+                             setpoints.reference[keep], setpoints.contour,
+                             [raw for raw, k in zip(setpoints.raw, keep) if k])
 
 
 def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -> np.ndarray:
@@ -187,6 +196,16 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
                                       joint_names=joint_names_of(original or preset))
         except Exception as exc:              # setpoints are all a re-simulation needs
             comparison_problem = f"no comparison with the recorded run: {exc}"
+        if reader.truncated:
+            cut = f"the source bag is cut ({reader.note})"
+            if recorded is not None and recorded.ticks[-1] < setpoints.ticks[-1]:
+                # compare like with like: only the ticks the recording has states for
+                setpoints = setpoints_up_to(setpoints, int(recorded.ticks[-1]))
+                cut += f"; re-simulated its first {len(setpoints.ticks)} ticks, those it recorded states for"
+            if len(setpoints.ticks) < 2:
+                raise BagError(f"{bag_path}: {cut}: fewer than two setpoints are left")
+            print(f"xystage resim: warning: {cut}", file=sys.stderr)
+            comparison_problem = "; ".join(p for p in (cut, comparison_problem) if p)
     if controller is None:
         controller = (recorded.controller if recorded and recorded.controller else
                       preset.nodes["/x/controller"]["controller"])
@@ -206,6 +225,9 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     # nothing half-written under the name the user gave
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    work.chmod(0o777 & ~umask)          # mkdtemp makes it 0700; a run folder is not private
     try:
         nodes = {node: dict(values) for node, values in preset.nodes.items()}
         for axis in topics.AXES:
@@ -231,8 +253,10 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
             summary["note"] = "; ".join(notes)
         if recorded is not None:
             base = original or preset
-            metrics, _ = bag_run_metrics(recorded, base)
+            metrics, source_note = bag_run_metrics(recorded, base)
             summary["source_metrics"] = metrics
+            if source_note:
+                summary["source_note"] = source_note
         if rerun:
             from xy_stage_bringup.rerun_sink import rrd_from_bag
             rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
@@ -259,15 +283,27 @@ def format_comparison(summary: dict) -> str:
                          f"{summary[key]:>14.3f}")
     if summary.get("note"):
         lines.append(f"note: {summary['note']}")
+    if summary.get("source_note"):
+        lines.append(f"note on the recorded run: {summary['source_note']}")
     return "\n".join(lines)
 
 
 def cmd_resim(args) -> int:
+    import signal
+
+    def terminate(*_):
+        raise KeyboardInterrupt      # the same clean-up as Ctrl-C: nothing half-written stays
+    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         summary = resimulate(args.source, args.preset, args.controller, args.out,
                              rerun=args.rerun != "none")
     except BagError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("xystage resim: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(format_comparison(summary))
     return 0
