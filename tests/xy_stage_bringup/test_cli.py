@@ -22,6 +22,15 @@ def test_batch_prints_the_table_and_writes_json(tmp_path, capsys):
             assert isinstance(case[key], float)
 
 
+def test_batch_json_path_is_checked_before_the_cases_run(tmp_path, capsys):
+    assert main(["batch", "--contours", "star", "--json", str(tmp_path / "no" / "t.json")]) == 2
+    captured = capsys.readouterr()
+    assert f"no folder {tmp_path / 'no'}" in captured.err
+    assert "ATE" not in captured.out                 # refused before anything ran
+    assert main(["batch", "--contours", "star", "--json", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+
+
 def test_unknown_contour_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as info:
         main(["batch", "--contours", "star,hexagon"])

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES
@@ -59,6 +60,13 @@ def cmd_batch(args) -> int:
     from xy_stage_bringup.presets import load_preset
 
     preset = load_preset(args.preset)
+    if args.json:                       # before the cases run, not after
+        target = Path(args.json)
+        if target.is_dir() or not target.parent.is_dir():
+            print(f"xystage: error: --json {args.json}: "
+                  f"{'is a folder' if target.is_dir() else f'no folder {target.parent}'}; "
+                  "give a file path in an existing folder", file=sys.stderr)
+            return 2
 
     def progress(done, total):
         if sys.stderr.isatty():
@@ -80,7 +88,6 @@ def cmd_batch(args) -> int:
 
 def cmd_run(args) -> int:
     import datetime
-    from pathlib import Path
 
     from xy_stage_bringup.presets import load_preset
     from xy_stage_bringup.ros_env import isolate
