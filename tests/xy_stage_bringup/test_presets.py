@@ -82,6 +82,28 @@ def test_bad_files_fail_with_the_file_and_the_key(tmp_path, body, message):
     assert str(path) in str(info.value)
 
 
+@pytest.mark.parametrize("body,where,problem", [
+    ("/planner: [\n", "line 2, column 1", "expected the node content"),
+    ("/stage:\n  ros__parameters:\n\tx: 1\n", "line 3, column 1", "found character '\\t'"),
+    ("/stage: a: b\n", "line 1, column 10", "mapping values are not allowed here"),
+])
+def test_malformed_yaml_is_one_line_with_line_and_column(tmp_path, body, where, problem):
+    path = write(tmp_path, body)
+    with pytest.raises(PresetError) as info:
+        load_preset(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: {where}: not valid YAML: ")
+    assert problem in message
+
+
+def test_a_file_that_is_not_text_is_a_clear_error(tmp_path):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(PresetError, match="not a UTF-8 text file"):
+        load_preset(path)
+
+
 def test_wildcard_section_applies_to_every_node(tmp_path):
     path = write(tmp_path, "/**:\n  ros__parameters:\n    sample_time: 0.002\n")
     preset = load_preset(path)

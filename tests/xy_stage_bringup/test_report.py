@@ -1,13 +1,18 @@
 """Reports: the table equals the batch engine's numbers; figures, conditions and errors."""
+import dataclasses
 import json
 
+import numpy as np
 import pytest
+import yaml
 
-from xy_stage_bringup.batch import run_batch, run_case
+from xy_stage_bringup.batch import COLUMN, run_batch, run_case
 from xy_stage_bringup.cli import main
 from xy_stage_bringup.presets import load_preset
-from xy_stage_bringup.report import COLOURS, batch_runs, line_colours, write_report
+from xy_stage_bringup.report import (COLOURS, batch_runs, breakaway_forces, error_magnification,
+                                     explain_failures, line_colours, write_report)
 from xy_stage_bringup.resim import resimulate
+from xy_stage_sim.plant import STUCK, initial_state, stick_slip_substep
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -28,7 +33,7 @@ def test_batch_report_equals_the_batch_table(short_preset, tmp_path):
     for contour in contours:
         assert f"![{contour}]({contour}.png)" in text
         assert (tmp_path / "r" / f"{contour}.png").read_bytes().startswith(PNG)
-    assert "Ts = 1 ms" in text and "| static F_S [N] | 0.24 | 0.2 |" in text
+    assert "Ts = 1 ms" in text and "| static F_S [N] | `static_friction` | 0.24 | 0.2 |" in text
 
 
 def test_report_of_recorded_runs_equals_the_batch_cases(lockstep_run, short_preset, tmp_path):
@@ -45,28 +50,129 @@ def test_report_of_recorded_runs_equals_the_batch_cases(lockstep_run, short_pres
     assert (tmp_path / "r" / "circle.png").read_bytes().startswith(PNG)
 
 
+def breakaway_by_the_plant(plant, direction: float) -> float:
+    """The drive force Kt·i_q at which the plant's own ``stick_slip_substep`` lets an axis
+    at rest slide, in ``direction`` (+1 or -1): bisection on the current (ideal source)."""
+    assert not plant.current_loop
+    stuck, moves = 0.0, plant.current_limit
+    for _ in range(60):
+        current = 0.5 * (stuck + moves)
+        state = initial_state(0.0)
+        stick_slip_substep(plant, state, direction * current, plant.disturbance_force, 1e-4)
+        if state[STUCK] == 0.0:
+            moves = current
+        else:
+            stuck = current
+    return plant.force_constant * moves
+
+
 def test_paper_preset_failure_is_explained(tmp_path):
-    report = write_report(batch_runs("paper", ("circle",), ("sgn",), progress=False),
-                          tmp_path / "r", "paper")
-    text = report.read_text()
-    assert "never broke away" in text and "static friction" in text
+    runs = batch_runs("paper", ("circle",), ("sgn",), progress=False)
+    text = write_report(runs, tmp_path / "r", "paper").read_text()
+    assert "never broke away" in text and "below the breakaway force" in text
+    preset = load_preset("paper")
+    for axis in "xy":
+        plant = preset.plant(axis)
+        forward, backward = breakaway_forces(plant)
+        assert forward == pytest.approx(breakaway_by_the_plant(plant, +1.0), abs=1e-9)
+        assert backward == pytest.approx(breakaway_by_the_plant(plant, -1.0), abs=1e-9)
+        assert backward < forward          # the load helps a command that pushes with it
+        assert f"{axis} +{forward:.3g} N / −{backward:.3g} N" in text
+        force = plant.force_constant * runs[0].column(f"u_{axis}")
+        assert f"{axis} +{force.max():.3g} N / −{-force.min():.3g} N" in text
 
 
-def test_errors_are_clear(lockstep_run, tmp_path, capsys):
+@pytest.mark.parametrize("changes", [dict(load_force=-0.05, disturbance_force=0.08),
+                                     dict(load_force=0.15, disturbance_force=-0.05),
+                                     dict(static_friction=0.5, disturbance_force=0.2)])
+def test_breakaway_forces_are_the_plants_in_both_directions(changes):
+    plant = load_preset("paper").plant("x")._replace(**changes)
+    forward, backward = breakaway_forces(plant)
+    assert forward == pytest.approx(breakaway_by_the_plant(plant, +1.0), abs=1e-9)
+    assert backward == pytest.approx(breakaway_by_the_plant(plant, -1.0), abs=1e-9)
+
+
+def test_a_command_beyond_the_breakaway_force_is_not_called_stuck():
+    run = batch_runs("paper", ("circle",), ("sgn",), progress=False)[0]
+    forward, backward = breakaway_forces(run.preset.plant("x"))
+    trace = run.trace.copy()
+    # between the backward and the forward threshold: F_S + |F_L| alone would call it stuck
+    trace[:, COLUMN["u_x"]] = -0.5 * (forward + backward) / run.preset.plant("x").force_constant
+    [note] = explain_failures([dataclasses.replace(run, trace=trace)])
+    assert "never broke away" not in note
+    assert "friction alone does not explain" in note
+
+
+def test_every_plant_parameter_is_in_the_conditions(short_preset, tmp_path):
+    document = yaml.safe_load(short_preset.read_text())
+    axes = document["/stage"]["ros__parameters"]
+    axes["x"].update(disturbance_force=0.07, friction_viscous=1.5)
+    axes["y"].update(disturbance_force=-0.03, friction_viscous=2.5)
+    path = tmp_path / "changed.yaml"
+    path.write_text(yaml.safe_dump(document))
+    runs = batch_runs(path, ("circle",), ("sat",), progress=False)
+    text = write_report(runs, tmp_path / "r", "changed").read_text()
+    assert ("| constant disturbance F_d [N], along +axis | `disturbance_force` | 0.07 | -0.03 |"
+            in text)
+    assert "| friction viscous K_v of Eq. 2 [N s/m] | `friction_viscous` | 1.5 | 2.5 |" in text
+    for name in runs[0].preset.plant("x")._fields:        # every plant parameter has a row
+        assert f"| `{name}` |" in text
+
+
+def test_the_largest_error_is_drawn_at_4_to_10_percent_of_the_path():
+    runs = batch_runs("reference", ("circle",), ("sgn", "afsmc"), progress=False)
+    magnify = error_magnification(runs)
+    mantissa = magnify / 10.0 ** np.floor(np.log10(magnify))
+    assert min(abs(mantissa - m) for m in (1.0, 2.0, 5.0)) < 1e-9
+    ref = np.column_stack([runs[0].column("ref_x"), runs[0].column("ref_y")])
+    size = np.max(np.ptp(ref, axis=0))
+    worst = max(np.max(np.hypot(r.column("ref_x") - r.column("x"),
+                                r.column("ref_y") - r.column("y"))) for r in runs)
+    assert 0.04 <= magnify * worst / size <= 0.10
+    paper = batch_runs("paper", ("circle",), ("sgn",), progress=False)   # the whole contour
+    assert error_magnification(paper) == 1.0
+
+
+def test_errors_are_clear(lockstep_run, short_preset, tmp_path, capsys):
     assert main(["report", "--quiet", "--out", str(tmp_path / "a")]) == 2
-    assert "give run folders or bags" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "give run folders or bags" in err and "not both" not in err
+    assert main(["report", str(lockstep_run), "--batch", "reference", "--quiet",
+                 "--out", str(tmp_path / "a")]) == 2
+    assert "not both" in capsys.readouterr().err
     assert main(["report", str(tmp_path / "nothing"), "--quiet", "--out", str(tmp_path / "b")]) == 2
     assert "no such run folder or bag" in capsys.readouterr().err
     assert main(["report", str(lockstep_run), str(lockstep_run), "--quiet",
                  "--out", str(tmp_path / "c")]) == 2
     assert "two runs for circle" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()          # a failed report leaves no folder
     (tmp_path / "used").mkdir()
     (tmp_path / "used" / "report.md").write_text("an earlier report")
     assert main(["report", str(lockstep_run), "--quiet", "--out", str(tmp_path / "used")]) == 2
     assert "not empty" in capsys.readouterr().err
     assert (tmp_path / "used" / "report.md").read_text() == "an earlier report"
+    (tmp_path / "a-file").write_text("not a folder")
+    assert main(["report", "--batch", str(short_preset), "--contours", "circle", "--quiet",
+                 "--out", str(tmp_path / "a-file")]) == 2
+    assert "a-file is a file, not a folder" in capsys.readouterr().err
+    assert (tmp_path / "a-file").read_text() == "not a folder"
     with pytest.raises(ValueError, match="nothing to report"):
         write_report([], tmp_path / "d", "empty")
+
+
+def test_options_without_effect_are_named(lockstep_run, short_preset, tmp_path, capsys):
+    assert main(["report", str(lockstep_run), "--preset", str(short_preset), "--contours",
+                 "star", "--quiet", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err
+    assert "--contours/--controllers select the cases of --batch" in err
+    assert "was not used: every run folder given has its own params.yaml" in err
+    # a bare bag takes its parameters from --preset: no note then
+    assert main(["report", str(lockstep_run / "bag"), "--preset", str(short_preset), "--quiet",
+                 "--out", str(tmp_path / "bag")]) == 0
+    assert "note:" not in capsys.readouterr().err
+    assert main(["report", "--batch", str(short_preset), "--preset", "reference", "--contours",
+                 "circle", "--controllers", "sgn", "--quiet", "--out", str(tmp_path / "b")]) == 0
+    assert "--preset reference has no effect with --batch" in capsys.readouterr().err
 
 
 def test_runs_of_one_cell_from_two_folders_get_two_columns(lockstep_run, tmp_path):

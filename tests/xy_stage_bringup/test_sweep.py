@@ -2,6 +2,9 @@
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -10,7 +13,7 @@ from xy_stage_bringup.batch import run_case
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.sweep import (SweepError, SweepSpec, add_sweep_parser, dask_executor,
                                     local_executor, paired_wins, perturbed_plants, run_sweep,
-                                    sample_scenarios, summarize)
+                                    sample_scenarios, spec_from_args, summarize)
 
 ZERO = dict(mass_change=(0.0, 0.0), friction_change=(0.0, 0.0), load=(0.0, 0.0),
             disturbance_amplitude=(0.0, 0.0), disturbance_frequency=(0.0, 0.0),
@@ -153,10 +156,34 @@ def test_unreachable_scheduler_is_a_clear_error():
             pass
 
 
-def sweep_cli(argv):
+def test_bad_scheduler_timeout_is_a_clear_error():
+    for timeout in (-1.0, 0.0, float("inf"), float("nan")):
+        with pytest.raises(SweepError, match="positive number of seconds"):
+            with dask_executor("tcp://127.0.0.1:1", timeout=timeout):
+                pass
+
+
+def test_a_malformed_scheduler_address_prints_only_the_error(short_preset):
+    """A half-built Dask client is closed at once: nothing is printed after the error
+    (it used to say 'Exception ignored in Client.__del__ ... TimeoutError' at exit)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "xy_stage_bringup.cli", "sweep", "--preset", str(short_preset),
+         "--scenarios", "2", "--scheduler", "bogus", "--scheduler-timeout", "2",
+         "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert lines[-1].startswith("xystage: error: cannot reach the Dask scheduler at bogus")
+    assert "Exception ignored" not in done.stderr and "Traceback" not in done.stderr
+
+
+def sweep_args(argv):
     parser = argparse.ArgumentParser(prog="xystage")
     add_sweep_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["sweep", *argv])
+    return parser.parse_args(["sweep", *argv])
+
+
+def sweep_cli(argv):
+    args = sweep_args(argv)
     return args.func(args)
 
 
@@ -191,3 +218,42 @@ def test_cli_bad_input(short_preset, capsys):
     assert sweep_cli(["--preset", str(short_preset), "--mass-change", "1.0",
                       "--no-progress"]) == 2
     assert "mass_change" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--workers", str(os.cpu_count() or 1), "--scheduler", "tcp://127.0.0.1:1"],
+     "not allowed with argument --workers"),           # even at the default worker count
+    (["--scheduler-timeout", "-1"], "positive number of seconds"),
+    (["--scheduler-timeout=-1"], "positive number of seconds"),
+    (["--scheduler-timeout", "inf"], "positive number of seconds"),
+    (["--encoder-resolutions=-1e-6"], "encoder steps in [0, 1] m"),
+    (["--disturbance-frequency", "5,0.5"], "LO,HI in Hz with 0 <= LO <= HI"),
+    (["--disturbance-frequency", "2"], "LO,HI in Hz with 0 <= LO <= HI"),
+])
+def test_cli_rejects_bad_options_with_a_clear_message(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        sweep_args(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_rejects_a_local_executor_with_a_scheduler(short_preset, capsys):
+    assert sweep_cli(["--preset", str(short_preset), "--executor", "threads",
+                      "--scheduler", "tcp://127.0.0.1:1", "--no-progress"]) == 2
+    assert "--executor chooses the local workers" in capsys.readouterr().err
+
+
+def test_disturbance_frequency_flag_sets_the_drawn_range():
+    spec = spec_from_args(sweep_args(["--scenarios", "50", "--disturbance-frequency", "1,2"]))
+    assert spec.disturbance_frequency == (1.0, 2.0)
+    frequencies = [getattr(s, f"frequency_{a}") for s in sample_scenarios(spec) for a in "xy"]
+    assert 1.0 <= min(frequencies) and max(frequencies) <= 2.0
+    assert spec_from_args(sweep_args([])).disturbance_frequency == SweepSpec.disturbance_frequency
+
+
+def test_cli_workers_default_to_the_cpu_count(short_preset, capsys):
+    assert sweep_cli(["--preset", str(short_preset), "--scenarios", "1", "--controllers", "sat",
+                      "--executor", "threads", "--no-progress"]) == 0
+    count = os.cpu_count() or 1
+    where = f"{count} local threads" if count > 1 else "this process (serial)"
+    assert f"runs on {where}" in capsys.readouterr().err

@@ -131,14 +131,31 @@ class Preset:
         return planner_contour(self.nodes["/planner"], name)
 
 
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """One line for a YAML error: where (line and column, counted from 1) and what."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if mark is None or problem is None:         # an error without a position
+        return "not valid YAML: " + " ".join(str(exc).split())
+    context = getattr(exc, "context", None)
+    return (f"line {mark.line + 1}, column {mark.column + 1}: not valid YAML: {problem}"
+            + (f" ({context})" if context else ""))
+
+
 def load_preset(name_or_path: str | Path) -> Preset:
     """Find, parse and validate a preset; every problem is a ``PresetError``."""
     path = find_preset(name_or_path)
     source = str(path)
     try:
-        document = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise PresetError(f"{source}: not a UTF-8 text file (byte {exc.start})") from exc
+    except OSError as exc:
+        raise PresetError(f"{source}: cannot read it ({exc.strerror})") from exc
+    try:
+        document = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise PresetError(f"{source}: not valid YAML: {exc}") from exc
+        raise PresetError(f"{source}: {yaml_problem(exc)}") from exc
     if not isinstance(document, dict):
         raise PresetError(f"{source}: expected a mapping of node names to 'ros__parameters'")
     sections = {}

@@ -10,8 +10,9 @@ Writes into DIR (default ``reports/<time>``):
                      notes, and the figures
     table.json       every number of the table, per run
     <contour>.png    Fig. 4-11 style: X and Y response, the XY path with the error
-                     magnified, the tracking error, and the current command in full and
-                     zoomed in on 100 ms where the chattering shows
+                     magnified (``error_magnification``: the largest error drawn at 4-10 %
+                     of the path's size), the tracking error, and the current command in
+                     full and zoomed in on 100 ms where the chattering shows
 
 Every number comes from ``batch.trace_metrics`` on the run's trace (``runs``), the same
 function the batch engine uses, so a report of a lockstep run equals the batch table.
@@ -20,12 +21,15 @@ from __future__ import annotations
 
 import datetime
 import json
+import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from xy_stage_bringup.presets import NODE_SCHEMAS
 from xy_stage_bringup.runs import Run
+from xy_stage_sim.plant import AxisPlant
 
 TABLE_KEYS = (("ATE_um", "ATE E_M [µm]"), ("TESD_um", "TESD E_STD [µm]"),
               ("contour_error_um", "contour error [µm]"), ("max_error_um", "max error [µm]"),
@@ -33,7 +37,8 @@ TABLE_KEYS = (("ATE_um", "ATE E_M [µm]"), ("TESD_um", "TESD E_STD [µm]"),
 COLOURS = {"sgn": "tab:red", "sat": "tab:orange", "afsmc": "tab:blue"}
 SPARE_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
                  "tab:gray")
-ERROR_SHARE = 0.1          # the XY figure magnifies the largest error to ~10 % of the path
+ERROR_SHARE = 0.1          # the XY figure magnifies the largest error to at most 10 % of the
+                           # path's size (a round factor: it shows at 4-10 %)
 ZOOM_WINDOW = 0.1          # [s] of the current command shown in the zoomed panel
 BREAKAWAY_DISPLACEMENT = 1e-6   # [m]: a stage that moved less never broke away
 
@@ -89,6 +94,61 @@ def markdown_table(table: dict) -> str:
     return "\n".join(lines)
 
 
+# Readable labels of the per-axis /stage parameters; a parameter without one is shown with
+# its schema description, so a new parameter still appears.
+PARAMETER_LABELS = {
+    "mass": "mass M [kg]", "viscous": "viscous B [N s/m]",
+    "load_force": "load F_L [N], opposing +axis", "coulomb_friction": "Coulomb F_C [N]",
+    "static_friction": "static F_S [N]", "stribeck_velocity": "Stribeck v_S [m/s]",
+    "friction_viscous": "friction viscous K_v of Eq. 2 [N s/m]",
+    "force_constant": "force constant Kt [N/A]", "current_limit": "current limit [A]",
+    "mass_uncertainty": "ΔM [kg]", "viscous_uncertainty": "ΔB [N s/m]",
+    "disturbance_force": "constant disturbance F_d [N], along +axis",
+    "disturbance_amplitude": "sinusoidal load amplitude [N]",
+    "disturbance_frequency": "sinusoidal load frequency [Hz]",
+    "cross_coupling": "cross-coupling [fraction of the other Kt·i_q*]",
+    "encoder_resolution": "encoder step [m]", "current_loop": "current loop (Eq. 3-6)",
+    "resistance": "resistance R [Ω]", "inductance": "inductance L_q [H]",
+    "back_emf": "back-emf K_e [V s/m]", "current_bandwidth": "current-loop bandwidth [Hz]",
+    "voltage_limit": "voltage limit ±V_q [V]", "initial_position": "initial position [m]",
+    "travel_min": "travel min [m]", "travel_max": "travel max [m]",
+    "following_error_limit": "following-error limit [m]",
+}
+
+
+def axis_parameter_names() -> list[str]:
+    """The per-axis parameters of the stage node, in the order of its schema
+    (``presets.NODE_SCHEMAS["/stage"]``, the ``x.`` entries without their prefix)."""
+    return [name[2:] for name in NODE_SCHEMAS["/stage"] if name.startswith("x.")]
+
+
+def plant_rows(stage: dict) -> list[str]:
+    """Markdown tables of every per-axis /stage parameter, x and y: first the plant
+    (the fields of ``AxisPlant``, Eq. 1-6), then the drive's limits and start."""
+    schema = NODE_SCHEMAS["/stage"]
+    names = axis_parameter_names()
+    lines = []
+    for title, group in (("plant (Eq. 1-6)", [n for n in names if n in AxisPlant._fields]),
+                         ("drive limits and start", [n for n in names
+                                                     if n not in AxisPlant._fields])):
+        if not group:
+            continue
+        lines += [f"| {title} | parameter | x | y |", "|---|---|---:|---:|"]
+        for name in group:
+            label = PARAMETER_LABELS.get(name, schema[f"x.{name}"]["description"])
+            lines.append(f"| {label} | `{name}` | {parameter_text(stage[f'x.{name}'])} | "
+                         f"{parameter_text(stage[f'y.{name}'])} |")
+        lines.append("")
+    return lines
+
+
+def parameter_text(value) -> str:
+    """A parameter value as the table shows it: on/off for a switch, else as written."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return str(value)
+
+
 def conditions(runs: list[Run]) -> str:
     """The stage, feed, sampling and controller constants the numbers were measured under."""
     out = []
@@ -98,24 +158,15 @@ def conditions(runs: list[Run]) -> str:
         out += [f"### Preset `{name}` ({path})", "",
                 f"- Sampling: Ts = {preset.sample_time * 1e3:g} ms (zero-order hold), plant "
                 f"RK4 with {preset.substeps} sub-steps per sample.",
-                "", "| plant | x | y |", "|---|---:|---:|"]
-        rows = (("mass M [kg]", "mass"), ("viscous B [N s/m]", "viscous"),
-                ("load F_L [N]", "load_force"), ("Coulomb F_C [N]", "coulomb_friction"),
-                ("static F_S [N]", "static_friction"), ("Stribeck v_S [m/s]", "stribeck_velocity"),
-                ("force constant Kt [N/A]", "force_constant"),
-                ("current limit [A]", "current_limit"), ("current loop", "current_loop"),
-                ("current-loop bandwidth [Hz]", "current_bandwidth"),
-                ("encoder step [m]", "encoder_resolution"), ("ΔM [kg]", "mass_uncertainty"),
-                ("cross-coupling", "cross_coupling"))
-        for title, key in rows:
-            out.append(f"| {title} | {stage[f'x.{key}']} | {stage[f'y.{key}']} |")
+                ""]
+        out += plant_rows(stage)
         contour_rows = []
         for run in mine:
             t = run.column("t")
             ref = np.column_stack([run.column("ref_x"), run.column("ref_y")])
             speed = np.linalg.norm(np.diff(ref, axis=0), axis=1) / np.diff(t)   # gaps too
             contour_rows.append((run.contour, t[-1], float(speed.mean()), float(speed.max())))
-        out += ["", "| feed | duration [s] | mean speed [mm/s] | peak speed [mm/s] |",
+        out += ["| feed | duration [s] | mean speed [mm/s] | peak speed [mm/s] |",
                 "|---|---:|---:|---:|"]
         for contour, duration, mean, peak in dict.fromkeys(contour_rows):
             out.append(f"| {contour} | {duration:g} | {mean * 1e3:.2f} | {peak * 1e3:.2f} |")
@@ -141,35 +192,97 @@ def conditions(runs: list[Run]) -> str:
     return "\n".join(out)
 
 
+def breakaway_forces(plant: AxisPlant) -> tuple[float, float]:
+    """The drive force Kt·i_q [N] at which an axis at rest breaks away: (forward, backward).
+
+    The plant (``xy_stage_sim.plant.stick_slip_substep`` with ``drive_force``) keeps a
+    stuck axis at rest while |Kt i_q − F_L + F_ext| ≤ F_S (Eq. 1 at v = 0, F_S of Eq. 2).
+    With F_ext the constant ``disturbance_force`` F_d it breaks away
+
+        forward  (+) when  Kt i_q >  F_S + F_L − F_d,
+        backward (−) when  Kt i_q < −(F_S − F_L + F_d).
+
+    The load opposes +axis, so it adds to the friction forward and helps the command
+    backward. A value ≤ 0 means the loads alone move the axis. The sinusoidal load and
+    the cross-coupling vary with time and are not in these numbers (``explain_failures``
+    adds their largest size as a margin).
+    """
+    forward = plant.static_friction + plant.load_force - plant.disturbance_force
+    backward = plant.static_friction - plant.load_force + plant.disturbance_force
+    return forward, backward
+
+
+def commanded_forces(run: Run, axis: str) -> np.ndarray:
+    """Kt·i_q* [N] of one axis per sample, clipped to the current limit as the plant clips it
+    (``plant_step``); with the current loop on, the measured Kt·i_q samples as well."""
+    plant = run.preset.plant(axis)
+    current = np.clip(run.column(f"u_{axis}"), -plant.current_limit, plant.current_limit)
+    if plant.current_loop:
+        current = np.concatenate([current, run.column(f"iq_{axis}")])
+    current = current[np.isfinite(current)]
+    return plant.force_constant * (current if current.size else np.zeros(1))
+
+
 def explain_failures(runs: list[Run]) -> list[str]:
-    """Plain-language reasons for runs that did not track (e.g. the paper preset)."""
+    """Plain-language reasons for runs that did not track (e.g. the paper preset).
+
+    For a run that never moved, the commanded force of each axis is compared, per
+    direction, with the force at which the plant breaks away (``breakaway_forces``); the
+    run is said to have stayed stuck under friction only when the command (plus the largest
+    sinusoidal load and cross-coupling force) stayed within both thresholds on both axes.
+    """
     notes = []
     for run in runs:
         moved = max(np.ptp(run.column("x")), np.ptp(run.column("y")))
         if moved >= BREAKAWAY_DISPLACEMENT:
             continue
-        stage = run.preset.nodes["/stage"]
-        peak_force = max(abs(stage[f"{a}.force_constant"]) * float(np.nanmax(np.abs(run.column(f"u_{a}"))))
-                         for a in ("x", "y"))
-        needed = min(stage[f"{a}.static_friction"] + abs(stage[f"{a}.load_force"]) for a in ("x", "y"))
+        thresholds, commanded, held = [], [], True
+        for axis, other in (("x", "y"), ("y", "x")):
+            plant = run.preset.plant(axis)
+            forward, backward = breakaway_forces(plant)
+            force = commanded_forces(run, axis)
+            push, pull = max(float(force.max()), 0.0), max(float(-force.min()), 0.0)
+            margin = abs(plant.disturbance_amplitude) + abs(plant.cross_coupling) * float(
+                np.max(np.abs(commanded_forces(run, other))))
+            held = held and push + margin <= forward and pull + margin <= backward
+            thresholds.append(f"{axis} +{forward:.3g} N / −{backward:.3g} N")
+            commanded.append(f"{axis} +{push:.3g} N / −{pull:.3g} N"
+                             + (f" (plus up to {margin:.3g} N of sinusoidal load and "
+                                "cross-coupling)" if margin > 0.0 else ""))
+        condition = ("The plant keeps an axis at rest while |Kt·i_q − F_L + F_ext| ≤ F_S; "
+                     "with the constant disturbance F_d as F_ext it breaks away forward at "
+                     "Kt·i_q > F_S + F_L − F_d and backward at "
+                     f"Kt·i_q < −(F_S − F_L + F_d): {', '.join(thresholds)}. The commanded "
+                     f"force Kt·i_q* reached {', '.join(commanded)}")
+        if not held:
+            notes.append(f"**{run.label}** moved only {moved * 1e6:.3f} µm in all. "
+                         f"{condition}, beyond a breakaway force: friction alone does not "
+                         "explain why it did not track.")
+            continue
         try:
             p = run.preset.controller("x", run.controller)
             unit = {1.0: "m", 1e-3: "mm", 1e-6: "µm"}.get(p.length_unit, f"{p.length_unit:g} m")
+            mass = run.preset.plant("x").mass
             gain = (f" Its switching gain η_D = D + η = {p.disturbance_bound + p.eta:g} "
                     f"{unit}/s² gives only M·η_D = "
-                    f"{stage['x.mass'] * (p.disturbance_bound + p.eta) * p.length_unit:.3g} N.")
+                    f"{mass * (p.disturbance_bound + p.eta) * p.length_unit:.3g} N.")
         except Exception:
             gain = ""
-        notes.append(f"**{run.label}** never broke away: the stage moved {moved * 1e6:.3f} µm in "
-                     f"all. The largest force commanded, Kt·|i_q*| = {peak_force:.3g} N, stays "
-                     f"below static friction plus load, F_S + |F_L| ≥ {needed:.3g} N, so the "
-                     f"axes stay stuck and the error is the whole contour.{gain}")
+        notes.append(f"**{run.label}** never broke away: the stage moved {moved * 1e6:.3f} µm "
+                     f"in all. {condition}, below the breakaway force in both directions on "
+                     f"both axes, so the axes stay stuck and the error is the whole "
+                     f"contour.{gain}")
     return notes
 
 
 def error_magnification(runs: list[Run]) -> float:
-    """A round factor (1, 2, 5 x 10^k) that shows the largest error at about
-    ``ERROR_SHARE`` of the path's size."""
+    """The factor by which the XY figure magnifies the error: the largest round factor
+    (1, 2 or 5 x 10^k, at least 1) that draws the largest error of ``runs`` at no more than
+    ``ERROR_SHARE`` (10 %) of the path's size (the larger side of its bounding box).
+
+    Round factors are at most 2.5x apart, so the largest error shows at 4-10 % of the
+    path's size; only an error already larger than 10 % of it (factor 1) shows larger.
+    """
     ref = np.column_stack([runs[0].column("ref_x"), runs[0].column("ref_y")])
     size = float(np.max(np.ptp(ref, axis=0)))
     worst = max(float(np.nanmax(np.hypot(r.column("ref_x") - r.column("x"),
@@ -244,42 +357,67 @@ def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def check_output_folder(out: Path) -> None:
+    """A report folder must be new or empty: a report never overwrites anything."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} is a file, not a folder; choose a new --out folder")
+    if out.is_dir() and any(out.iterdir()):
+        raise ValueError(f"{out} exists and is not empty; choose a new --out "
+                         "(reports are never overwritten)")
+
+
 def write_report(runs: list[Run], out: Path, title: str, progress: bool = False) -> Path:
-    """The report folder for ``runs``; returns the path of report.md."""
+    """The report folder for ``runs``; returns the path of report.md.
+
+    Everything that can be checked (the runs, the folder) is checked before the folder is
+    created, and a folder this call created is removed again if writing fails, so a failed
+    report leaves nothing behind.
+    """
     from tqdm import tqdm
 
     if not runs:
         raise ValueError("nothing to report: no runs")
-    if out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} exists and is not empty; choose a new --out "
-                         "(reports are never overwritten)")
-    out.mkdir(parents=True, exist_ok=True)
-    table = table_of(runs)
-    (out / "table.json").write_text(json.dumps(table, indent=2, default=float) + "\n")
-    contours = table["contours"]
-    figures = []
-    for contour in tqdm(contours, desc="figures", unit="contour", disable=not progress,
-                        file=sys.stderr):
-        path = out / f"{contour}.png"
-        mine = [(r, k) for r, k in zip(runs, column_keys(runs)) if r.contour == contour]
-        plot_contour([r for r, _ in mine], [k for _, k in mine], path)
-        figures.append(path.name)
-    lines = [f"# {title}", "",
-             f"{len(runs)} run(s); written {datetime.datetime.now():%Y-%m-%d %H:%M} by "
-             "`xystage report`. ATE and TESD are Eq. 41–42 over the samples k = 1..n; TV is "
-             "Σ|u_k − u_(k−1)|/T summed over both axes; HF is the RMS of i_q* above 50 Hz; "
-             "the contour error is the mean distance to the path (README, Metrics).", "",
-             "## Results", "", markdown_table(table), ""]
-    failures = explain_failures(runs)
-    notes = [f"- {r.label}: {r.note}" for r in runs if r.note]
-    if failures or notes:
-        lines += ["## Notes", ""] + [f"- {f}" for f in failures] + notes + [""]
-    lines += ["## Conditions", "", conditions(runs), "## Sources", ""]
-    lines += [f"- {r.label}: `{r.source}`" for r in runs] + ["", "## Figures", ""]
-    for contour, figure in zip(contours, figures):
-        lines += [f"### {contour}", "", f"![{contour}]({figure})", ""]
-    report = out / "report.md"
-    report.write_text("\n".join(lines))
+    check_output_folder(out)
+    table = table_of(runs)          # rejects two runs of one cell
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{out}: cannot create the report folder ({exc.strerror})") from exc
+    try:
+        (out / "table.json").write_text(json.dumps(table, indent=2, default=float) + "\n")
+        contours = table["contours"]
+        figures = []
+        for contour in tqdm(contours, desc="figures", unit="contour", disable=not progress,
+                            file=sys.stderr):
+            path = out / f"{contour}.png"
+            mine = [(r, k) for r, k in zip(runs, column_keys(runs)) if r.contour == contour]
+            plot_contour([r for r, _ in mine], [k for _, k in mine], path)
+            figures.append(path.name)
+        lines = [f"# {title}", "",
+                 f"{len(runs)} run(s); written {datetime.datetime.now():%Y-%m-%d %H:%M} by "
+                 "`xystage report`. ATE and TESD are Eq. 41–42 over the samples k = 1..n; TV "
+                 "is Σ|u_k − u_(k−1)|/T summed over both axes; HF is the RMS of i_q* above "
+                 "50 Hz; the contour error is the mean distance to the path (README, Metrics).",
+                 "", "## Results", "", markdown_table(table), ""]
+        failures = explain_failures(runs)
+        notes = [f"- {r.label}: {r.note}" for r in runs if r.note]
+        if failures or notes:
+            lines += ["## Notes", ""] + [f"- {f}" for f in failures] + notes + [""]
+        lines += ["## Conditions", "", conditions(runs), "## Sources", ""]
+        lines += [f"- {r.label}: `{r.source}`" for r in runs] + ["", "## Figures", ""]
+        lines += [f"The XY path shows the error magnified by the factor in its title: the "
+                  f"largest round factor (1, 2 or 5 × 10^k, at least 1) that draws the largest "
+                  f"error at no more than {ERROR_SHARE * 100:g} % of the path's size, so it "
+                  "shows at 4–10 % of it.", ""]
+        for contour, figure in zip(contours, figures):
+            lines += [f"### {contour}", "", f"![{contour}]({figure})", ""]
+        report = out / "report.md"
+        report.write_text("\n".join(lines))
+    except BaseException:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     return report
 
 
@@ -299,28 +437,68 @@ def batch_runs(preset_name: str, contours, controllers, progress: bool = True) -
     return [run_of_case(case, preset) for case in results]
 
 
+def ignored_option_notes(args) -> list[str]:
+    """One line for each option given where it cannot have an effect: ``--contours`` and
+    ``--controllers`` select the cases of ``--batch`` only, and ``--batch PRESET`` names
+    its own preset, so ``--preset`` does nothing there."""
+    notes = []
+    if not args.batch and (args.contours is not None or args.controllers is not None):
+        notes.append("--contours/--controllers select the cases of --batch; they have no "
+                     "effect on run folders and bags (each holds one contour and controller)")
+    if args.batch and args.preset is not None:
+        notes.append(f"--preset {args.preset} has no effect with --batch, which runs the "
+                     f"preset it names ({args.batch})")
+    return notes
+
+
+def unused_preset_note(given: str | None, fallback, runs: list[Run]) -> str | None:
+    """A line if ``--preset given`` (loaded as ``fallback``) served none of ``runs``: it
+    gives the parameters of bare bags and of run folders without a readable params.yaml
+    (``runs.load_run``); every other run folder uses its own params.yaml."""
+    if fallback is None or any(run.preset is fallback for run in runs):
+        return None
+    return (f"--preset {given} was not used: every run folder given has its own "
+            "params.yaml (--preset serves bare bags and run folders without a readable "
+            "params.yaml)")
+
+
 def cmd_report(args) -> int:
     from tqdm import tqdm
 
+    from afsmc_controller.controller import CONTROLLER_NAMES
+    from contour_planner.contours import CONTOUR_NAMES
     from xy_stage_bringup.bag import BagError
+    from xy_stage_bringup.presets import load_preset
     from xy_stage_bringup.runs import load_run
 
-    if bool(args.runs) == bool(args.batch):
-        print("xystage: error: give run folders or bags, or --batch PRESET (not both)",
+    if not args.runs and not args.batch:
+        print("xystage: error: nothing to report: give run folders or bags, or --batch PRESET",
               file=sys.stderr)
         return 2
+    if args.runs and args.batch:
+        print("xystage: error: give run folders or bags, or --batch PRESET, not both",
+              file=sys.stderr)
+        return 2
+    for note in ignored_option_notes(args):
+        print(f"xystage report: note: {note}", file=sys.stderr)
     progress = not args.quiet
-    try:
+    out = Path(args.out) if args.out else Path("reports") / \
+        datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    try:                    # PresetError is a ValueError
+        check_output_folder(out)        # before any run is read or simulated
         if args.batch:
-            runs = batch_runs(args.batch, args.contours, args.controllers, progress)
+            runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
+                              args.controllers or CONTROLLER_NAMES, progress)
             title = f"Batch report: preset {runs[0].preset.name}"
         else:
-            runs = [load_run(p, args.preset) for p in tqdm(args.runs, desc="reading runs",
-                                                           unit="run", disable=not progress,
-                                                           file=sys.stderr)]
+            fallback = None if args.preset is None else load_preset(args.preset)
+            runs = [load_run(p, fallback) for p in tqdm(args.runs, desc="reading runs",
+                                                        unit="run", disable=not progress,
+                                                        file=sys.stderr)]
+            note = unused_preset_note(args.preset, fallback, runs)
+            if note:
+                print(f"xystage report: note: {note}", file=sys.stderr)
             title = f"Report of {len(runs)} run(s)"
-        out = Path(args.out) if args.out else Path("reports") / \
-            datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         report = write_report(runs, out, title, progress)
     except (BagError, ValueError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
@@ -340,16 +518,16 @@ def add_report_parser(sub, contour_names, controller_names, names) -> None:
     rep.add_argument("runs", nargs="*", help="run folders (runs/<run>) or bags")
     rep.add_argument("--batch", metavar="PRESET",
                      help="instead of runs: every contour x controller of PRESET on the batch engine")
-    rep.add_argument("--contours", default=contour_names,
+    rep.add_argument("--contours", default=None,
                      type=lambda t: names(t, contour_names, "contour"),
-                     help="with --batch: comma-separated subset")
-    rep.add_argument("--controllers", default=controller_names,
+                     help="with --batch: comma-separated subset (default: all)")
+    rep.add_argument("--controllers", default=None,
                      type=lambda t: names(t, controller_names, "controller"),
-                     help="with --batch: comma-separated subset")
+                     help="with --batch: comma-separated subset (default: all)")
     rep.add_argument("--preset", default=None,
-                     help="parameters for bare bags (default: reference); run folders use "
-                          "their own params.yaml")
-    rep.add_argument("--out", help="report folder (default reports/<time>)")
+                     help="parameters for bare bags and for run folders without a readable "
+                          "params.yaml (default: reference); run folders use their own "
+                          "params.yaml")
+    rep.add_argument("--out", help="report folder, new or empty (default reports/<time>)")
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=cmd_report)
-

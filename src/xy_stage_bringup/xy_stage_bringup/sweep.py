@@ -232,8 +232,9 @@ def run_scenarios(preset: Preset, scenarios: list[Scenario], controllers) -> lis
 def warm_up(preset: Preset | None = None) -> float:
     """Compile the batch loop, or load it from numba's cache; returns the seconds it took.
 
-    Called once in each worker process (and in this one) so the first task of a sweep
-    does not carry the compile time.
+    Called in this process before a sweep (not timed), in each local worker process as it
+    starts (the pool's initializer) and on every Dask worker before any task (both inside
+    the sweep's wall time), so that no task carries the compile time.
     """
     start = time.perf_counter()
     preset = load_preset("reference") if preset is None else preset
@@ -295,9 +296,13 @@ def _progress_bar(total: int, enabled: bool):
 
 @contextlib.contextmanager
 def local_executor(workers: int, kind: str = "processes", preset: Preset | None = None):
-    """A pool of ``workers`` on this machine: ``processes`` (each warmed up once) or
-    ``threads`` (the compiled loop releases the GIL; metrics and reference run in Python).
-    ``workers <= 1`` yields None: run in this process."""
+    """A pool of ``workers`` on this machine: ``processes`` or ``threads`` (the compiled
+    loop releases the GIL; metrics and reference run in Python). ``workers <= 1`` yields
+    None: run in this process.
+
+    The pool starts its processes lazily: each one starts, and warms up (``warm_up``,
+    its initializer), when the first tasks are submitted, so inside a timed sweep.
+    Threads share this process's compiled loop and need no warm-up."""
     if kind not in LOCAL_EXECUTORS:
         raise SweepError(f"unknown local executor {kind!r}; valid: {', '.join(LOCAL_EXECUTORS)}")
     if workers <= 1:
@@ -314,22 +319,44 @@ def local_executor(workers: int, kind: str = "processes", preset: Preset | None 
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+def check_timeout(timeout: float) -> float:
+    """A timeout in seconds must be positive and finite."""
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
+            or not (math.isfinite(timeout) and timeout > 0.0):
+        raise SweepError(f"the scheduler timeout must be a positive number of seconds, "
+                         f"got {timeout!r}")
+    return float(timeout)
+
+
+def close_client(client) -> None:
+    """Close a Dask client, also one whose connection failed half-way; never raises.
+    A half-built client left to the garbage collector would try to close itself at exit
+    and print 'Exception ignored in Client.__del__ ... TimeoutError'."""
+    with contextlib.suppress(Exception):
+        client.close()
+
+
 @contextlib.contextmanager
 def dask_executor(address: str, timeout: float = 10.0, preset: Preset | None = None):
     """A ``concurrent.futures`` executor on an existing Dask distributed cluster.
 
     ``address``: the scheduler, e.g. ``tcp://127.0.0.1:8786``. Fails with ``SweepError``
-    if the scheduler does not answer, or has no worker, within ``timeout`` seconds. Every
-    worker is warmed up (``warm_up``) before the sweep starts; the workers must be able
-    to import this project (the same venv, or the packages installed).
+    if the scheduler does not answer, or has no worker, within ``timeout`` seconds (a
+    positive number). Every worker is warmed up (``warm_up``) here, before any task is
+    submitted; the workers must be able to import this project (the same venv, or the
+    packages installed).
     """
+    timeout = check_timeout(timeout)
     try:
         from distributed import Client
     except ImportError as exc:   # pragma: no cover - pinned in requirements.txt
         raise SweepError(f"--scheduler needs the 'distributed' package: {exc}") from exc
+    # Built in two steps so that a client whose connection fails can still be closed.
+    client = Client.__new__(Client)
     try:
-        client = Client(address, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
+        client.__init__(address, timeout=timeout, set_as_default=False)
+    except Exception as exc:
+        close_client(client)
         raise SweepError(f"cannot reach the Dask scheduler at {address} within {timeout:g} s: "
                          f"{exc}") from exc
     try:
@@ -346,7 +373,7 @@ def dask_executor(address: str, timeout: float = 10.0, preset: Preset | None = N
                              "project's .venv?") from exc
         yield client.get_executor()
     finally:
-        client.close()
+        close_client(client)
 
 
 def percentile(values, q: float) -> float:
@@ -488,6 +515,36 @@ def _float_list(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers: {exc}") from exc
 
 
+def _encoder_steps(text: str) -> tuple[float, ...]:
+    """``--encoder-resolutions``: comma-separated steps in [0, 1] m."""
+    steps = _float_list(text)
+    bad = [v for v in steps if not (0.0 <= v <= 1.0)]
+    if bad or not steps:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated encoder steps in [0, 1] m (0 keeps the preset's "
+            f"encoder), got {text!r}")
+    return steps
+
+
+def _frequency_range(text: str) -> Range:
+    """``--disturbance-frequency LO,HI``: a range of frequencies [Hz], 0 <= LO <= HI."""
+    values = _float_list(text)
+    if len(values) != 2 or not all(math.isfinite(v) for v in values) \
+            or not 0.0 <= values[0] <= values[1]:
+        raise argparse.ArgumentTypeError(
+            f"expected LO,HI in Hz with 0 <= LO <= HI (e.g. 0.5,5), got {text!r}")
+    return values
+
+
+def _positive_seconds(text: str) -> float:
+    """``--scheduler-timeout``: a positive, finite number of seconds."""
+    try:
+        return check_timeout(float(text))
+    except (ValueError, SweepError):
+        raise argparse.ArgumentTypeError(
+            f"expected a positive number of seconds, got {text!r}") from None
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -528,26 +585,30 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                        help="extra constant load per axis U[-N, N] newton (default 0.5)")
     sweep.add_argument("--disturbance-amplitude", type=float,
                        default=spec.disturbance_amplitude[1], metavar="N",
-                       help="sinusoidal load amplitude U[0, N] newton per axis (default 0.3), "
-                            f"frequency U[{spec.disturbance_frequency[0]:g}, "
-                            f"{spec.disturbance_frequency[1]:g}] Hz")
+                       help="sinusoidal load amplitude U[0, N] newton per axis (default 0.3)")
+    sweep.add_argument("--disturbance-frequency", type=_frequency_range,
+                       default=spec.disturbance_frequency, metavar="LO,HI",
+                       help="frequency of the sinusoidal load U[LO, HI] Hz per axis "
+                            f"(default {spec.disturbance_frequency[0]:g},"
+                            f"{spec.disturbance_frequency[1]:g})")
     sweep.add_argument("--cross-coupling", type=float, default=spec.cross_coupling[1],
                        metavar="C", help="cross-coupling per axis U[-C, C] (default 0.05)")
-    sweep.add_argument("--encoder-resolutions", type=_float_list,
+    sweep.add_argument("--encoder-resolutions", type=_encoder_steps,
                        default=spec.encoder_resolutions, metavar="LIST",
-                       help="encoder steps to choose from [m], comma-separated "
+                       help="encoder steps to choose from, in [0, 1] m, comma-separated "
                             "(default 0,1e-7,1e-6,5e-6; 0 keeps the preset's encoder)")
     where = sweep.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+    where.add_argument("--workers", type=_positive_int, default=None,
                        metavar="N", help="local workers (default: the CPU count, "
                                          f"{os.cpu_count()} here); 1 runs in this process")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run on an existing Dask distributed cluster, e.g. "
                             "tcp://127.0.0.1:8786 (its workers need this project installed)")
-    sweep.add_argument("--executor", default="processes", choices=LOCAL_EXECUTORS,
+    sweep.add_argument("--executor", default=None, choices=LOCAL_EXECUTORS,
                        help="kind of local workers (default processes; threads share this "
-                            "process)")
-    sweep.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
+                            "process); not with --scheduler")
+    sweep.add_argument("--scheduler-timeout", type=_positive_seconds, default=10.0,
+                       metavar="S",
                        help="give up if the scheduler or a worker is not there within S "
                             "seconds (default 10)")
     sweep.add_argument("--chunk", type=_positive_int, default=DEFAULT_CHUNK_SCENARIOS,
@@ -572,6 +633,7 @@ def spec_from_args(args) -> SweepSpec:
                      friction_change=(-args.friction_change, args.friction_change),
                      load=(-args.load, args.load),
                      disturbance_amplitude=(0.0, args.disturbance_amplitude),
+                     disturbance_frequency=tuple(args.disturbance_frequency),
                      cross_coupling=(-args.cross_coupling, args.cross_coupling),
                      encoder_resolutions=tuple(args.encoder_resolutions),
                      contours=tuple(args.contours), controllers=tuple(args.controllers))
@@ -598,6 +660,11 @@ def cmd_sweep(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    if args.scheduler and args.executor is not None:
+        raise SweepError("--executor chooses the local workers; it cannot be combined with "
+                         "--scheduler (the Dask cluster has its own workers)")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    kind = args.executor or "processes"
     preset = load_preset(args.preset)
     spec = spec_from_args(args)
     out = Path(args.out) if args.out else None
@@ -608,12 +675,14 @@ def _cmd_sweep(args) -> int:
         where = f"Dask cluster {args.scheduler}"
         context = dask_executor(args.scheduler, args.scheduler_timeout, preset)
     else:
-        where = (f"{args.workers} local {args.executor}" if args.workers > 1
-                 else "this process (serial)")
-        context = local_executor(args.workers, args.executor, preset)
+        where = f"{workers} local {kind}" if workers > 1 else "this process (serial)"
+        context = local_executor(workers, kind, preset)
     print(f"xystage sweep: {preset.name}, {spec.scenarios} scenarios x "
           f"{len(spec.controllers)} controllers = {spec.runs} runs on {where} "
-          f"(warm-up/compile {compile_s:.2f} s, not counted)", file=sys.stderr)
+          f"(warm-up/compile in this process {compile_s:.2f} s, not counted)", file=sys.stderr)
+    # The timed figure: the executor's set-up (Dask: connect, wait for a worker, warm up
+    # every worker), the run (local worker processes start and warm up with their first
+    # task) and the executor's shut-down; not the warm-up of this process above.
     start = time.perf_counter()
     with context as executor:
         started = time.perf_counter()
@@ -627,8 +696,9 @@ def _cmd_sweep(args) -> int:
         table += "".join(f"\n\nPaired, same scenarios: {metric}\n\n"
                          + format_paired(wins, metric) for metric, wins in paired.items())
     timing = (f"{spec.runs} runs in {seconds:.2f} s wall ({seconds / spec.runs * 1e3:.1f} ms "
-              f"per run) on {where}; executor set-up {started - start:.2f} s included, "
-              f"compile in this process {compile_s:.2f} s not")
+              f"per run) on {where}; included: executor set-up {started - start:.2f} s and "
+              f"every worker's warm-up; not included: warm-up/compile in this process "
+              f"{compile_s:.2f} s")
     print(f"preset {preset.name}: {timing}\n\n{table}")
     if out is not None:
         command = "xystage " + " ".join(sys.argv[1:]) if sys.argv[1:] else "xystage sweep"
