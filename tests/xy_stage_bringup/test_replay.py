@@ -156,3 +156,11 @@ def test_ctrl_c_while_waiting_ends_the_replay_as_interrupted(recorded):
     out, err = process.communicate(timeout=5)
     assert process.returncode == 1, err
     assert "interrupted: replayed" in out
+
+
+def test_rate_and_fast_together_are_a_usage_error(recorded, capsys):
+    from xy_stage_bringup.cli import main
+    with pytest.raises(SystemExit) as info:
+        main(["replay", str(recorded), "--rate", "2", "--fast"])
+    assert info.value.code == 2
+    assert "not allowed with argument --rate" in capsys.readouterr().err

@@ -80,6 +80,7 @@ def test_paper_preset_failure_is_explained(tmp_path):
         assert f"{axis} +{forward:.3g} N / −{backward:.3g} N" in text
         force = plant.force_constant * runs[0].column(f"u_{axis}")
         assert f"{axis} +{force.max():.3g} N / −{-force.min():.3g} N" in text
+    assert "−-" not in text and "+-" not in text
 
 
 @pytest.mark.parametrize("changes", [dict(load_force=-0.05, disturbance_force=0.08),
@@ -193,3 +194,25 @@ def test_every_line_of_a_figure_has_its_own_colour(short_preset):
     colours = line_colours(runs + runs + runs)
     assert colours[:2] == [COLOURS["afsmc"], COLOURS["sgn"]]   # the controller's own colour first
     assert len(set(colours)) == len(colours)
+
+
+def test_sigterm_during_a_report_leaves_nothing(lockstep_run, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "r"
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "report",
+                                str(lockstep_run), "--out", str(out), "--quiet"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not out.exists() and process.poll() is None:
+        time.sleep(0.005)            # the folder appears once the runs are read
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=30)
+    if process.returncode == 0:      # it finished before the signal came: a whole report
+        assert (out / "report.md").is_file()
+    else:
+        assert process.returncode == 130 and "interrupted; nothing was written" in err, err
+        assert not out.exists()
+        assert "Traceback" not in err

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from afsmc_controller.controller import CONTROLLER_NAMES
@@ -237,9 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("replay", help="republish a recorded bag on its original topics")
     rep.add_argument("bag", help="a rosbag2 folder or .mcap file, or a run folder (its bag/)")
-    rep.add_argument("--rate", type=float, default=1.0,
-                     help="speed factor > 0 (default 1: real speed)")
-    rep.add_argument("--fast", action="store_true", help="as fast as possible")
+    pace = rep.add_mutually_exclusive_group()
+    pace.add_argument("--rate", type=float, default=None,
+                      help="speed factor, finite and > 0 (default 1: real speed; 0 is --fast)")
+    pace.add_argument("--fast", action="store_true", help="as fast as possible")
     rep.add_argument("--topics", help="comma-separated topics (default: all)")
     rep.add_argument("--loop", action="store_true", help="start again at the end")
     rep.add_argument("--domain-id", type=int, default=None,
@@ -288,11 +291,26 @@ def main(argv: list[str] | None = None) -> int:
     from contour_planner.contours import ContourError
 
     args = build_parser().parse_args(argv)
+    # SIGTERM ends a command as Ctrl-C does: its clean-up runs (run and replay set their own
+    # handlers and stop in order; resim and report remove what they had started to write)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         return args.func(args)
     except (PresetError, ContourError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("xystage: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -49,9 +49,10 @@ def qos_of(connection):
 
 
 def check_rate(rate: float) -> float:
-    """A replay speed factor: finite and > 0 (0 means as fast as possible, ``--fast``)."""
+    """A replay speed factor: finite and > 0, or 0 for as fast as possible (``--fast``)."""
     if not (math.isfinite(rate) and rate >= 0):
-        raise ValueError(f"rate must be a finite number > 0 (0: as fast as possible), got {rate}")
+        raise ValueError(f"rate must be a finite number > 0 (or 0: as fast as possible), "
+                         f"got {rate}")
     return rate
 
 
@@ -133,7 +134,7 @@ def cmd_replay(args) -> int:
 
     from xy_stage_bringup.ros_env import isolate
     try:
-        rate = 0.0 if args.fast else check_rate(args.rate)
+        rate = 0.0 if args.fast else check_rate(1.0 if args.rate is None else args.rate)
         selected = None
         if args.topics is not None:
             selected = [t.strip() for t in args.topics.split(",")]

@@ -223,6 +223,11 @@ def commanded_forces(run: Run, axis: str) -> np.ndarray:
     return plant.force_constant * (current if current.size else np.zeros(1))
 
 
+def signed(value: float) -> str:
+    """A force with its sign, 3 significant digits: +0.34, −0.14 (also −0 for a zero pull)."""
+    return f"{value:+.3g}".replace("-", "−")
+
+
 def explain_failures(runs: list[Run]) -> list[str]:
     """Plain-language reasons for runs that did not track (e.g. the paper preset).
 
@@ -241,12 +246,12 @@ def explain_failures(runs: list[Run]) -> list[str]:
             plant = run.preset.plant(axis)
             forward, backward = breakaway_forces(plant)
             force = commanded_forces(run, axis)
-            push, pull = max(float(force.max()), 0.0), max(float(-force.min()), 0.0)
+            push, pull = max(0.0, float(force.max())), max(0.0, float(-force.min()))   # never -0
             margin = abs(plant.disturbance_amplitude) + abs(plant.cross_coupling) * float(
                 np.max(np.abs(commanded_forces(run, other))))
             held = held and push + margin <= forward and pull + margin <= backward
-            thresholds.append(f"{axis} +{forward:.3g} N / −{backward:.3g} N")
-            commanded.append(f"{axis} +{push:.3g} N / −{pull:.3g} N"
+            thresholds.append(f"{axis} {signed(forward)} N / {signed(-backward)} N")
+            commanded.append(f"{axis} {signed(push)} N / {signed(-pull)} N"
                              + (f" (plus up to {margin:.3g} N of sinusoidal load and "
                                 "cross-coupling)" if margin > 0.0 else ""))
         condition = ("The plant keeps an axis at rest while |Kt·i_q − F_L + F_ext| ≤ F_S; "
@@ -492,9 +497,11 @@ def cmd_report(args) -> int:
             title = f"Batch report: preset {runs[0].preset.name}"
         else:
             fallback = None if args.preset is None else load_preset(args.preset)
-            runs = [load_run(p, fallback) for p in tqdm(args.runs, desc="reading runs",
-                                                        unit="run", disable=not progress,
-                                                        file=sys.stderr)]
+            runs = []
+            with tqdm(args.runs, desc="reading runs", unit="run", disable=not progress,
+                      file=sys.stderr) as bar:     # closed before an error is printed
+                for path in bar:
+                    runs.append(load_run(path, fallback))
             note = unused_preset_note(args.preset, fallback, runs)
             if note:
                 print(f"xystage report: note: {note}", file=sys.stderr)
@@ -503,6 +510,9 @@ def cmd_report(args) -> int:
     except (BagError, ValueError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:    # Ctrl-C or SIGTERM: write_report removed its folder
+        print("xystage report: interrupted; nothing was written", file=sys.stderr)
+        return 130
     table = json.loads((report.parent / "table.json").read_text())
     for column in table["columns"]:
         values = [table["cells"][column][c]["ATE_um"] for c in table["contours"]

@@ -289,12 +289,7 @@ def format_comparison(summary: dict) -> str:
 
 
 def cmd_resim(args) -> int:
-    import signal
-
-    def terminate(*_):
-        raise KeyboardInterrupt      # the same clean-up as Ctrl-C: nothing half-written stays
-    previous = signal.signal(signal.SIGTERM, terminate)
-    try:
+    try:       # Ctrl-C, and SIGTERM (cli.main makes it one), clean up in resimulate
         summary = resimulate(args.source, args.preset, args.controller, args.out,
                              rerun=args.rerun != "none")
     except BagError as exc:
@@ -303,7 +298,5 @@ def cmd_resim(args) -> int:
     except KeyboardInterrupt:
         print("xystage resim: interrupted; nothing was written", file=sys.stderr)
         return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     print(format_comparison(summary))
     return 0
