@@ -57,12 +57,10 @@ def check_rate(rate: float) -> float:
 
 
 def bag_of(path: Path) -> Path:
-    """The bag to read: ``path`` itself, or the ``bag/`` of a run folder."""
-    path = Path(path)
-    if path.is_dir() and not (path / "metadata.yaml").exists() \
-            and not any(path.glob("*.mcap")) and (path / "bag").is_dir():
-        return path / "bag"
-    return path
+    """The bag to read: the ``bag/`` of a run folder (``runs.run_folder``), else ``path``."""
+    from xy_stage_bringup.runs import run_folder
+    folder = run_folder(path)
+    return Path(path) if folder is None else folder[1]
 
 
 def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: bool = False,

@@ -20,6 +20,7 @@ function the batch engine uses, so a report of a lockstep run equals the batch t
 from __future__ import annotations
 
 import datetime
+import itertools
 import json
 import shutil
 import sys
@@ -303,7 +304,7 @@ def line_colours(runs: list[Run]) -> list[str]:
     """A colour per run: the controller's own colour for its first run, a spare colour for
     every further run (two AFSMC columns must not look alike)."""
     colours, used = [], set()
-    spare = iter(SPARE_COLOURS * (len(runs) // len(SPARE_COLOURS) + 1))
+    spare = itertools.cycle(SPARE_COLOURS)
     for run in runs:
         colour = COLOURS.get(run.controller)
         if colour is None or colour in used:
