@@ -309,8 +309,14 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so every ``except KeyboardInterrupt`` clean-up runs. A
+    subclass: CPython checks for KeyboardInterrupt itself where it decides to end a process
+    by SIGINT (seen once as exit -2 after a clean 130), and a subclass never matches there."""
+
+
 def _terminate_as_interrupt(signum, frame):
-    raise KeyboardInterrupt
+    raise Terminated
 
 
 if __name__ == "__main__":
