@@ -92,21 +92,34 @@ def test_a_failure_half_way_leaves_nothing(lockstep_run, tmp_path, monkeypatch):
     assert list((tmp_path / "runs").iterdir()) == []
 
 
+CUT_FRACTIONS = [0.2 + 0.8 * i / 20 for i in range(20)]     # 20 cuts from 20 % to 96 %
+
+
 def test_a_cut_source_is_resimulated_over_the_ticks_it_recorded(lockstep_run, tmp_path, capsys):
+    # where a cut falls among the messages depends on the bag's bytes, which differ between
+    # machines: cut the same recording at many points and require equality at every one
     source = tmp_path / "cut"
     shutil.copytree(lockstep_run, source)
     (source / "summary.json").unlink()                 # as a killed run leaves it
     mcap = next((source / "bag").glob("*.mcap"))
-    rechunk_mcap(next((lockstep_run / "bag").glob("*.mcap")), mcap, chunk_size=16_384)
-    data = mcap.read_bytes()
-    mcap.write_bytes(data[:len(data) // 2])
-    summary = resimulate(source, out=tmp_path / "again", rerun=False)
-    assert "the source bag is cut" in summary["note"]
-    assert "the source bag is cut" in capsys.readouterr().err
-    # same parameters and controller over the same ticks: the recorded numbers come back
-    for key in ("ATE_um", "TESD_um", "TV_A_per_s"):
-        assert summary[key] == summary["source_metrics"][key], key
-    assert summary["ATE_um"] != load_run(lockstep_run).metrics["ATE_um"]   # a shorter window
+    rechunk_mcap(next((lockstep_run / "bag").glob("*.mcap")), tmp_path / "whole.mcap",
+                 chunk_size=8_192)
+    data = (tmp_path / "whole.mcap").read_bytes()
+    full_ate = load_run(lockstep_run).metrics["ATE_um"]
+    seen_ticks = set()
+    for fraction in CUT_FRACTIONS:
+        mcap.write_bytes(data[:int(len(data) * fraction)])
+        out = tmp_path / f"again-{fraction:.2f}"
+        summary = resimulate(source, out=out, rerun=False)
+        assert "the source bag is cut" in summary["note"], fraction
+        assert "the source bag is cut" in capsys.readouterr().err
+        # same parameters and controller over the same ticks: the recorded numbers come back
+        for key in ("ATE_um", "TESD_um", "TV_A_per_s", "HF_mA", "ticks"):
+            assert summary[key] == summary["source_metrics"][key], (fraction, key)
+        assert summary["ATE_um"] != full_ate                     # a shorter window
+        seen_ticks.add(summary["ticks"])
+        shutil.rmtree(out)
+    assert len(seen_ticks) >= 10           # the cuts really fell in different places
 
 
 def test_resim_folder_is_readable_like_a_run_folder(lockstep_run, tmp_path):

@@ -108,3 +108,11 @@ def test_joint_states_of_other_tools(lockstep_run, short_preset, tmp_path):
     bag = rewrite_bag(lockstep_run / "bag", tmp_path / "renamed", "/joint_states", renamed)
     with pytest.raises(BagError, match=r"cannot find the joints \['x', 'y'\]"):
         load_run(bag, short_preset)
+
+
+def test_a_cut_recording_ends_at_the_last_tick_every_axis_answered():
+    from xy_stage_bringup.runs import ticks_before_the_cut
+    ticks = [0, 1, 2, 3, 4]
+    commands = {"x": {0: 0.1, 1: 0.2, 2: 0.3, 3: 0.4}, "y": {0: 0.1, 1: 0.2, 2: 0.3}}
+    assert ticks_before_the_cut(ticks, commands) == [0, 1, 2]
+    assert ticks_before_the_cut(ticks, {"x": {0: 1.0}, "y": {}}) == []

@@ -7,7 +7,8 @@ same columns (``batch.COLUMNS``) and measured by the same ``trace_metrics``. No 
 A bag's messages are keyed by their tick (stamp / Ts). The trace holds the ticks from
 the planner's first setpoint on that have both a state and a setpoint; a tick an axis did
 not answer holds that axis's previous command, as the drive does. Signals a source did
-not record are NaN.
+not record are NaN. A bag that was cut (a killed run) ends at the last tick that every axis
+answered: the ticks after it have no commands because of the cut, not because of the run.
 """
 from __future__ import annotations
 
@@ -130,6 +131,8 @@ def trace_from_bag(reader: BagReader, sample_time: float,
         else:
             commands[topic.split("/")[1]][int(msg.tick)] = msg.current
     ticks = [k for k in sorted(states) if k in setpoints]
+    if reader.truncated:
+        ticks = ticks_before_the_cut(ticks, commands)
     if len(ticks) < 2:
         raise BagError(f"{reader.path}: fewer than two ticks with both a state and a setpoint")
     trace = np.full((len(ticks), len(COLUMNS)), np.nan)
@@ -168,6 +171,21 @@ def trace_from_bag(reader: BagReader, sample_time: float,
     gaps = np.diff(np.array([min(setpoints) - 1, *ticks])) - 1
     return BagTrace(trace, np.array(ticks), contour, controller, sample_time,
                     missing_ticks=int(span - len(ticks)), largest_gap=int(gaps.max()))
+
+
+def ticks_before_the_cut(ticks: list[int], commands: dict[str, dict]) -> list[int]:
+    """The ticks of a cut recording up to the last one that every axis answered.
+
+    A bag cut at an arbitrary byte keeps the state of a tick whose commands were written
+    after the cut. Holding the previous command there (as for a command the drive really
+    missed) would invent a sample the run never had, so those trailing ticks are dropped:
+    the trace then ends where the recording is complete, whatever byte the cut fell on.
+    """
+    answered = [max(c) for c in commands.values() if c]
+    if len(answered) < len(commands):
+        return []
+    last = min(answered)
+    return [k for k in ticks if k <= last]
 
 
 def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> bool:
