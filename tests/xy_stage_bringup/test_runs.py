@@ -13,7 +13,7 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.runs import load_run
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import copy_bag_without  # noqa: E402
+from bag_tools import copy_bag_without, rewrite_bag  # noqa: E402
 
 
 def test_run_folder_equals_the_batch_case(lockstep_run, short_preset):
@@ -116,3 +116,38 @@ def test_a_cut_recording_ends_at_the_last_tick_every_axis_answered():
     commands = {"x": {0: 0.1, 1: 0.2, 2: 0.3, 3: 0.4}, "y": {0: 0.1, 1: 0.2, 2: 0.3}}
     assert ticks_before_the_cut(ticks, commands) == [0, 1, 2]
     assert ticks_before_the_cut(ticks, {"x": {0: 1.0}, "y": {}}) == []
+
+
+def test_non_finite_positions_are_named_and_left_out(lockstep_run, tmp_path, capsys):
+    import math
+    import re
+
+    from xy_stage_bringup.cli import main
+
+    bad_ticks = {40, 41, 42, 100}
+
+    def poison(msg):
+        tick = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e6)
+        if tick in bad_ticks:
+            msg.position = msg.position.copy()
+            msg.position[0] = math.nan if tick != 100 else math.inf
+        return msg
+
+    folder = tmp_path / "poisoned"
+    shutil.copytree(lockstep_run, folder, ignore=shutil.ignore_patterns("bag"))
+    rewrite_bag(lockstep_run / "bag", folder / "bag", "/joint_states", poison)
+    run = load_run(folder)
+    whole = load_run(lockstep_run)
+    assert run.metrics["non_finite_ticks"] == len(bad_ticks)
+    assert run.metrics["ticks"] == whole.metrics["ticks"] - len(bad_ticks)
+    assert all(math.isfinite(v) for v in run.metrics.values())
+    assert "4 tick(s) with non-finite values (/joint_states position x; the first at " \
+           "t = 0.040 s)" in run.note
+    # the metrics are those of the finite ticks: the error of the others is left out
+    keep = ~np.isin(np.arange(whole.trace.shape[0]), sorted(bad_ticks))
+    error = np.hypot(*(whole.trace[keep][1:, COLUMN[r]] - whole.trace[keep][1:, COLUMN[a]]
+                       for r, a in (("ref_x", "x"), ("ref_y", "y"))))
+    assert run.metrics["ATE_um"] == pytest.approx(error.mean() * 1e6, rel=1e-12)
+    assert main(["report", str(folder), "--out", str(tmp_path / "report")]) == 0
+    printed = capsys.readouterr().out + (tmp_path / "report" / "report.md").read_text()
+    assert not re.search(r"\bnan\b", printed, re.I) and "non-finite values" in printed

@@ -24,6 +24,7 @@ import datetime
 import json
 import os
 import shutil
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -224,11 +225,17 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     # build the folder beside its final place and move it there whole: a failure leaves
     # nothing half-written under the name the user gave
     out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    work.chmod(0o777 & ~umask)          # mkdtemp makes it 0700; a run folder is not private
-    try:
+    work = None
+    try:           # from the folder's creation on: a signal right after it still removes it
+        # no signal between the mkdir and `work =` (it would leave the folder behind)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        umask = os.umask(0)
+        os.umask(umask)
+        work.chmod(0o777 & ~umask)      # mkdtemp makes it 0700; a run folder is not private
         nodes = {node: dict(values) for node, values in preset.nodes.items()}
         for axis in topics.AXES:
             nodes[f"/{axis}/controller"]["controller"] = controller
@@ -263,7 +270,8 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
         (work / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         work.rename(out)
     except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
+        if work is not None:
+            shutil.rmtree(work, ignore_errors=True)
         raise
     return summary
 

@@ -58,6 +58,8 @@ class BagTrace:
     sample_time: float
     missing_ticks: int = 0  # ticks after the first setpoint without a state or setpoint
     largest_gap: int = 0    # the longest run of such ticks
+    non_finite_ticks: int = 0   # ticks left out for NaN/inf values
+    non_finite: str = ""        # a note saying which, and from when ('' if none)
 
 
 def _stamp_ns(header) -> int:
@@ -169,8 +171,39 @@ def trace_from_bag(reader: BagReader, sample_time: float,
                 trace[i, COLUMN[f"u_p_{axis}"]] = internal.u_switch
     span = ticks[-1] - min(setpoints) + 1
     gaps = np.diff(np.array([min(setpoints) - 1, *ticks])) - 1
-    return BagTrace(trace, np.array(ticks), contour, controller, sample_time,
-                    missing_ticks=int(span - len(ticks)), largest_gap=int(gaps.max()))
+    trace, kept, non_finite = drop_non_finite_ticks(trace, np.array(ticks))
+    if len(kept) < 2:
+        raise BagError(f"{reader.path}: {non_finite}: fewer than two ticks with finite values")
+    return BagTrace(trace, kept, contour, controller, sample_time,
+                    missing_ticks=int(span - len(ticks)), largest_gap=int(gaps.max()),
+                    non_finite_ticks=len(ticks) - len(kept), non_finite=non_finite)
+
+
+# the recorded signals every metric is made of, and where a bag has them
+CHECKED_SIGNALS = {"ref_x": "/setpoint x", "ref_y": "/setpoint y",
+                   "x": "/joint_states position x", "y": "/joint_states position y",
+                   "u_x": f"{topics.command_topic('x')} current",
+                   "u_y": f"{topics.command_topic('y')} current"}
+
+
+def drop_non_finite_ticks(trace: np.ndarray, ticks: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, str]:
+    """The rows of ``trace`` whose setpoint, position and command are all finite, their
+    ticks, and a note naming what was left out (count, signals, first time; '' if none).
+
+    A NaN or inf sample is never averaged into a metric: its tick is left out like a tick
+    the recording does not have.
+    """
+    columns = [COLUMN[name] for name in CHECKED_SIGNALS]
+    bad = ~np.isfinite(trace[:, columns])
+    rows = bad.any(axis=1)
+    if not rows.any():
+        return trace, ticks, ""
+    signals = [label for label, hit in zip(CHECKED_SIGNALS.values(), bad.any(axis=0)) if hit]
+    first = float(trace[np.flatnonzero(rows)[0], COLUMN["t"]])
+    note = (f"{int(rows.sum())} tick(s) with non-finite values ({', '.join(signals)}; the "
+            f"first at t = {first:.3f} s) are left out of the metrics")
+    return trace[~rows], ticks[~rows], note
 
 
 def ticks_before_the_cut(ticks: list[int], commands: dict[str, dict]) -> list[int]:
@@ -211,6 +244,9 @@ def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
                 f"{bag_trace.contour or 'unnamed'} contour is not the path in the bag")
     metrics = trace_metrics(bag_trace.trace, bag_trace.sample_time, contour)
     metrics["ticks"] = len(bag_trace.ticks) - 1
+    if bag_trace.non_finite:
+        metrics["non_finite_ticks"] = bag_trace.non_finite_ticks
+        note = "; ".join(n for n in (note, bag_trace.non_finite) if n)
     if bag_trace.missing_ticks:
         metrics["missing_ticks"] = bag_trace.missing_ticks
         note = "; ".join(n for n in (note, (
