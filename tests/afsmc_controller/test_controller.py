@@ -1,4 +1,4 @@
-"""Controller core against its equations (Eq. 11-25, DESIGN §5.2-5.5)."""
+"""Controller core against its equations (Eq. 11-25, design.md §5.2-5.5)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Contours of Table 1 with the feed profile of DESIGN §5.8."""
+"""Contours of Table 1 with the feed profile of design.md §5.8."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Metrics of DESIGN §6 on signals with known answers."""
+"""Metrics of design.md §6 on signals with known answers."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Presets: both files load, the reference preset follows DESIGN §5, bad files fail clearly."""
+"""Presets: both files load, the reference preset follows design.md §5, bad files fail clearly."""
 import math
 import textwrap
 
@@ -6,7 +6,7 @@ import pytest
 
 from xy_stage_bringup.presets import NODE_SCHEMAS, PresetError, load_preset
 
-V_DESIGN = 0.020   # m/s (DESIGN §5.4)
+V_DESIGN = 0.020   # m/s (design.md §5.4)
 
 
 @pytest.mark.parametrize("name", ["paper", "reference"])

@@ -44,7 +44,7 @@ def test_same_physics_contours_and_timing_as_reference(tuned):
     assert different == {"x.current_loop", "y.current_loop"}
     for axis in "xy":
         ref, new = reference.controller(axis), tuned.controller(axis)
-        # the plant-derived constants of DESIGN §5.4-5.5 and the limit are the reference's
+        # the plant-derived constants of design.md §5.4-5.5 and the limit are the reference's
         for name in ("disturbance_bound", "eta", "theta_g_initial", "theta_g_floor",
                      "current_limit", "length_unit", "sample_time", "boundary_layer"):
             assert getattr(new, name) == getattr(ref, name), name

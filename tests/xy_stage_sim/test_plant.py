@@ -1,4 +1,4 @@
-"""Plant core against analytic results (Eq. 1-6 and DESIGN §5.7)."""
+"""Plant core against analytic results (Eq. 1-6 and design.md §5.7)."""
 import math
 
 import numpy as np

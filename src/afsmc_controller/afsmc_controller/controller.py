@@ -3,7 +3,7 @@
 All three share the sliding surface and the adaptive fuzzy estimates of f and g::
 
     e = y_m - x,  s = -(k1 e + e')                                   (Eq. 11)
-    u = [-f^(x) + k1 e' + y_m'' - u_p] / g^(x)                       (Eq. 18, DESIGN §5.2)
+    u = [-f^(x) + k1 e' + y_m'' - u_p] / g^(x)                       (Eq. 18, design.md §5.2)
     f^ = theta_f' xi(x),  g^ = theta_g' xi(x)                        (Eq. 16-17)
     theta_f' = r1 s xi,  theta_g' = r2 s xi u                        (Eq. 19-20)
 
@@ -14,10 +14,10 @@ and differ in the switching term u_p:
     afsmc: u_p = theta_p' psi(s),  theta_p' = r3 s psi               (Eq. 18, 21)
 
 with eta_D = D + eta. The controller works in its own length unit (``length_unit``
-metres, 1e-3 for the presets of DESIGN §5.1): positions, s, f^, g^ and every
+metres, 1e-3 for the presets of design.md §5.1): positions, s, f^, g^ and every
 dimensional constant are in that unit; its output u is the current command i_q* [A].
 
-One call of ``control_step`` is one control sample (DESIGN §5.7): compute u_k from the
+One call of ``control_step`` is one control sample (design.md §5.7): compute u_k from the
 measurement, then update theta by one Euler step of Ts with s_k, xi_k, u_k, psi_k, project
 each theta onto its ball and apply the floor theta_g,i >= epsilon. No ROS; compiled with
 numba, with the plain-Python original as ``control_step.py_func``.
@@ -82,7 +82,7 @@ class AdaptiveState(NamedTuple):
 
 
 def eta_delta(p: ControllerParams) -> float:
-    """Switching gain eta_D = D + eta (Eq. 14, DESIGN §5.4)."""
+    """Switching gain eta_D = D + eta (Eq. 14, design.md §5.4)."""
     return p.disturbance_bound + p.eta
 
 
@@ -161,7 +161,7 @@ def adapt(p, st, s, xi, u, psi):
     for i in range(psi.shape[0]):
         rate_p[i] = ts * p.r3 * s * psi[i]
     if not p.projection_printed:
-        # DESIGN §5.3: Euler step, Euclidean projection onto the ball, then the floor
+        # design.md §5.3: Euler step, Euclidean projection onto the ball, then the floor
         for i in range(n):
             st.theta_f[i] += rate_f[i]
             st.theta_g[i] += rate_g[i]

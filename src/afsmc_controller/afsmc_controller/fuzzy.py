@@ -20,7 +20,7 @@ def gaussian_memberships(z, universe, width, clip):
     """Eq. 39: five Gaussians with centres -a, -a/2, 0, a/2, a (a = ``universe``)
     and width sigma = ``width``, mu(z) = exp(-((z - m)/sigma)^2).
 
-    With ``clip`` the input is first clipped to [-a, a] (DESIGN §5.6).
+    With ``clip`` the input is first clipped to [-a, a] (design.md §5.6).
     """
     if clip:
         if z > universe:
@@ -73,7 +73,7 @@ def switching_basis(s, slope, breakpoint, zero_width, pm_printed):
     """Normalised regressor psi(s) of Eq. 40 (fuzzy switch), s in controller units.
 
     NM(s) = [1 + e^{slope (s + b)}]^-1, ZO(s) = e^{-(s/w)^2},
-    PM(s) = [1 + e^{-slope (s - b)}]^-1 (the mirror of NM; DESIGN §5.6), with the
+    PM(s) = [1 + e^{-slope (s - b)}]^-1 (the mirror of NM; design.md §5.6), with the
     paper's slope 5, breakpoint b = 3 and w = 1. ``pm_printed`` uses the PM set as
     Eq. 40 prints it, [1 + e^{slope (s - b)}]^-1, which is not a positive set.
     """

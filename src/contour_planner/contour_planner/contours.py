@@ -1,4 +1,4 @@
-"""The four reference contours of Table 1 and their feed profile (DESIGN §5.8). No ROS.
+"""The four reference contours of Table 1 and their feed profile (design.md §5.8). No ROS.
 
 A contour is a sequence of rest-to-rest *groups*; a group is a tangent-continuous chain
 of primitives (straight lines and circular arcs). Each contour lasts ``duration`` and

@@ -1,4 +1,4 @@
-"""Planner node: streams the contour's setpoints ahead of the stage clock (DESIGN §4).
+"""Planner node: streams the contour's setpoints ahead of the stage clock (design.md §4).
 
 On every ``/joint_states`` of tick k it publishes the setpoints up to tick k + ``window``
 (position, velocity and acceleration of both axes, from ``contour_planner.contours``), so a

@@ -1,4 +1,4 @@
-"""Topic and service names of the xy-stage graph, in one place (DESIGN §3).
+"""Topic and service names of the xy-stage graph, in one place (design.md §3).
 
 SI units on the wire (REP 103). A tick k is the control sample at t_k = k * Ts; every
 stamped message of the graph carries t_k, and its tick is ``tick_of(stamp_ns, Ts_ns)``.

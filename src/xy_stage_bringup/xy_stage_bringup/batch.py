@@ -1,6 +1,6 @@
 """Batch engine: any contour x controller x preset on the core objects, without ROS.
 
-One case is the loop of DESIGN §5.7, compiled with numba: at each sample t_k the
+One case is the loop of design.md §5.7, compiled with numba: at each sample t_k the
 encoder is read, each axis controller computes u_k and adapts, then the stage holds
 u_k over one sample while RK4 integrates the plant. The same core functions run in the
 ROS nodes, so a graph run reproduces a batch run.

@@ -1,4 +1,4 @@
-"""Tracking and chattering metrics (Eq. 41-42 and DESIGN §6). Plain numpy, no ROS.
+"""Tracking and chattering metrics (Eq. 41-42 and design.md §6). Plain numpy, no ROS.
 
 All metrics use the control samples k = 1..n (t = Ts ... T); k = 0 is left out.
 """

@@ -9,7 +9,7 @@ Per axis (Eq. 1, Eq. 2, Eq. 6), in SI units::
     M x'' = Kt i_q - B x' - F_L - F_f(x') + F_ext
     F_f(v) = F_C sgn(v) + (F_S - F_C) exp(-(v/v_S)^2) sgn(v) + K_v v
 
-``F_L`` is a constant force opposing +x (DESIGN §5.1), ``F_ext`` collects the
+``F_L`` is a constant force opposing +x (design.md §5.1), ``F_ext`` collects the
 optional disturbance and cross-coupling forces (positive along +x).
 
 The optional q-axis model (Eq. 3, with i_d = 0 so Eq. 4-5 reduce to F_e = Kt i_q)::
@@ -17,7 +17,7 @@ The optional q-axis model (Eq. 3, with i_d = 0 so Eq. 4-5 reduce to F_e = Kt i_q
     L_q di_q/dt = V_q - R i_q - K_e x'
     V_q = sat(K_p (i* - i_q) + K_i z),  z' = i* - i_q  (PI current loop)
 
-Stick-slip (DESIGN §5.7, Karnopp-style): within one RK4 sub-step the sign of the
+Stick-slip (design.md §5.7, Karnopp-style): within one RK4 sub-step the sign of the
 friction force is frozen (sign of v, or of the applied force at breakaway). If the
 velocity changes sign inside a sub-step, the axis stops there (position
 interpolated linearly) and sticks until |Kt i_q - F_L + F_ext| > F_S.
@@ -207,7 +207,7 @@ def encoder_position(p, position):
 
 
 def initial_state(position: float = 0.0) -> np.ndarray:
-    """An axis at rest and stuck at ``position`` (DESIGN §5.7: start on the trajectory)."""
+    """An axis at rest and stuck at ``position`` (design.md §5.7: start on the trajectory)."""
     state = np.zeros(STATE_SIZE)
     state[X] = position
     state[STUCK] = 1.0

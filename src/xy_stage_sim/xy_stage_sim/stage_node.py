@@ -1,4 +1,4 @@
-"""The stage node: the drive stand-in of the xy-stage graph (DESIGN §3-4).
+"""The stage node: the drive stand-in of the xy-stage graph (design.md §3-4).
 
 It speaks the drive contract (``stage_contract``): encoder ``/joint_states`` out, one
 ``/<axis>/command`` in per axis, ``/stage/enable`` and ``/stage/reset`` services and
