@@ -3,7 +3,7 @@
 VENV := .venv
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: run test setup bench clean
+.PHONY: run test setup bench clean env
 
 setup:
 	@bash tools/setup_venv.sh
@@ -16,6 +16,9 @@ test: setup
 
 bench: setup
 	$(VENV)/bin/python bench/bench_core.py
+
+env: setup
+	@bash tools/print_env.sh
 
 clean:
 	rm -rf $(VENV) build
