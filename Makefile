@@ -3,7 +3,7 @@
 VENV := .venv
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: run test setup bench clean env
+.PHONY: run test lint setup bench clean env
 
 setup:
 	@bash tools/setup_venv.sh
@@ -13,6 +13,9 @@ run: setup
 
 test: setup
 	$(VENV)/bin/python -m pytest -q tests
+
+lint: setup
+	$(VENV)/bin/ruff check src tests bench tools
 
 bench: setup
 	$(VENV)/bin/python bench/bench_core.py

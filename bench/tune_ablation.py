@@ -136,7 +136,7 @@ def main(argv=None) -> int:
 
     print("\n### Finer splits and checks\n")
     print(HEADER)
-    for label, (on, names) in SPLITS.items():
+    for label, (_on, names) in SPLITS.items():
         report(label, with_parameters(base, tuned, names, label))
     phi = {a: {"boundary_layer": tuned.nodes[f"/{a}/controller"]["psi_zero_width"]} for a in "xy"}
     report("tuned, FSMC-sat with Delta = Phi = eta_D Ts",

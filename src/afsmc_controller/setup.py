@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
-    description="FSMC-sgn, FSMC-sat and AFSMC axis controllers: the control-law core and the per-axis controller node.",
+    description=(
+        "FSMC-sgn, FSMC-sat and AFSMC axis controllers: the control-law core and the per-axis controller node."
+    ),
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "controller_node = afsmc_controller.controller_node:main",

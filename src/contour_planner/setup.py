@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
-    description="The Table 1 reference contours with their feed profile, and the planner node that streams them.",
+    description=(
+        "The Table 1 reference contours with their feed profile, and the planner node that streams them."
+    ),
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "planner_node = contour_planner.planner_node:main",

@@ -17,7 +17,9 @@ setup(
     zip_safe=True,
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
-    description="Entrypoint (xystage), presets, batch engine, metrics, recorder and replay of the xy-stage SIL graph.",
+    description=(
+        "Entrypoint (xystage), presets, batch engine, metrics, recorder and replay of the xy-stage SIL graph."
+    ),
     license="Apache-2.0",
     entry_points={"console_scripts": ["xystage = xy_stage_bringup.cli:main"]},
 )

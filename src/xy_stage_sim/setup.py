@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
-    description="Plant core of a two-axis PMSM-driven X-Y stage (Eq. 1-6, stick-slip friction) and the stage node.",
+    description=(
+        "Plant core of a two-axis PMSM-driven X-Y stage (Eq. 1-6, stick-slip friction) and the stage node."
+    ),
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "stage_node = xy_stage_sim.stage_node:main",

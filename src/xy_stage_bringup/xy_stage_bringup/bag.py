@@ -207,8 +207,9 @@ class BagReader:
                  if t in have and have[t] != kind]
         if missing or wrong:
             parts = ([f"missing topic(s) {', '.join(missing)}"] if missing else []) + wrong
+            listing = ", ".join(f"{t} [{k}]" for t, k in sorted(have.items())) or "no topics"
             raise BagError(f"{self.path}: cannot be used for {purpose}: {'; '.join(parts)} "
-                           f"(the bag has: {', '.join(f'{t} [{k}]' for t, k in sorted(have.items())) or 'no topics'})")
+                           f"(the bag has: {listing})")
 
     def close(self) -> None:
         if self._reader is not None:
