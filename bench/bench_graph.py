@@ -1,19 +1,24 @@
-"""Benchmark of the ROS 2 graph (issue: the ROS graph), side by side in one run.
+"""Benchmark of the ROS 2 graph against its floor, side by side in one run.
 
-    .venv/bin/python bench/bench_graph.py [--contour star] [--controller afsmc] [--repeats 1]
+    .venv/bin/python bench/bench_graph.py [--contour star] [--controller afsmc] [--repeats 3]
 
-Runs the full 10 s reference contour, every topic recorded to MCAP (Rerun off: its .rrd is
-written from the bag after a run and is not part of the loop), and reports:
-  1. lockstep steps per second (= RTF x 1000): all nodes in one process vs one process per node;
-  2. real time in one process (and one process per node): tick rate, deadline-miss rate,
-     late/missing commands, command latency p50/p99;
-  3. the same 1 kHz absolute-deadline loop in plain Python with no ROS at all, as the
-     baseline of what this machine's scheduler allows.
+Interleaves (A B A B ...) the floor of ``bench_floor.py`` and the project's graph on the
+full 10 s reference contour, every topic recorded to MCAP (Rerun off: its .rrd is written
+from the bag after a run and is not part of the loop), and reports:
+  1. lockstep, one process: the project's tick cost against F0, and its RTF;
+  2. lockstep, one process per node: against F0p;
+  3. real time in one process: tick rate, deadline misses, late/missing commands and the
+     command latency, beside a bare Python 1 kHz loop on absolute deadlines (the floor of
+     what this machine's scheduler allows) measured in the same repeat.
+Absolute figures are printed too; they move with the machine's load, the ratios much less.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -46,45 +51,69 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--contour", default="star")
     parser.add_argument("--controller", default="afsmc")
-    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--floor-ticks", type=int, default=5000)
     args = parser.parse_args()
     isolate()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_floor import measure_floor
+
     from xy_stage_bringup.graph import RunOptions, run_graph
     from xy_stage_bringup.presets import load_preset
 
     preset = load_preset("reference")
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
-    rows = []
+    rows = {key: [] for key in ("F0", "lockstep", "F0p", "processes", "realtime", "baseline")}
+
+    def project(mode: str, processes: bool, name: str) -> dict:
+        out = work / f"{name}-{len(rows[name])}"
+        summary = run_graph(RunOptions(preset=preset, contour=args.contour,
+                                       controller=args.controller, out=out, mode=mode,
+                                       processes=processes, rerun=None, progress=False))
+        shutil.rmtree(out, ignore_errors=True)
+        if not summary["outcome"].startswith("finished"):
+            raise SystemExit(f"{name}: {summary['outcome']}")
+        return summary
+
     try:
-        for repeat in range(args.repeats):
-            for mode, processes in (("lockstep", False), ("lockstep", True),
-                                    ("realtime", False), ("realtime", True)):
-                out = work / f"{mode}-{'multi' if processes else 'one'}-{repeat}"
-                s = run_graph(RunOptions(preset=preset, contour=args.contour,
-                                         controller=args.controller, out=out, mode=mode,
-                                         processes=processes, rerun=None, progress=False))
-                rows.append((mode, processes, s))
-            rows.append(("baseline", None, deadline_loop_baseline()))
+        for _ in range(args.repeats):
+            rows["F0"].append(measure_floor(False, args.floor_ticks)["tick_us"])
+            s = project("lockstep", False, "lockstep")
+            rows["lockstep"].append(s["wall_time_s"] / s["ticks"] * 1e6)
+            rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
+            s = project("lockstep", True, "processes")
+            rows["processes"].append(s["wall_time_s"] / s["ticks"] * 1e6)
+            rows["baseline"].append(deadline_loop_baseline())
+            rows["realtime"].append(project("realtime", False, "realtime")["realtime"])
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-    print(f"contour {args.contour}, controller {args.controller}, 10 s at 1 kHz, all topics "
-          "recorded")
-    for mode, processes, s in rows:
-        where = "one process" if processes is False else "process per node"
-        if mode == "baseline":
-            print(f"baseline (no ROS) 1 kHz sleep loop : miss rate {100 * s['deadline_miss_rate']:.2f} %,"
-                  f" wake-up lateness p50 {s['wake_p50_us']:.0f} us, p99 {s['wake_p99_us']:.0f} us")
-        elif mode == "lockstep":
-            print(f"lockstep, {where:<16}: {s['outcome']}, {s['ticks'] / s['wall_time_s']:.0f} "
-                  f"steps/s (RTF {s['rtf']:.2f}), ATE {s['ATE_um']:.3f} um")
-        else:
-            rt = s["realtime"]
-            print(f"realtime, {where:<16}: {s['outcome']}, {rt['tick_rate_hz']:.1f} Hz, deadline "
-                  f"misses {100 * rt['deadline_miss_rate']:.2f} %, late/missing commands "
-                  f"{100 * rt['late_or_missing_rate']:.2f} %, latency p50 "
-                  f"{rt['latency_p50_us']:.0f} us p99 {rt['latency_p99_us']:.0f} us, "
-                  f"ATE {s['ATE_um']:.3f} um")
+    med = statistics.median
+    print(f"contour {args.contour}, controller {args.controller}, 10 s at 1 kHz, every topic "
+          f"recorded; {args.repeats} interleaved repeats, {os.cpu_count()} cores; medians")
+    print()
+    print("| graph | floor [us/tick] | project [us/tick] | project / floor | RTF |")
+    print("|---|---:|---:|---:|---:|")
+    for label, floor, ours in (("lockstep, one process", "F0", "lockstep"),
+                               ("lockstep, one process per node", "F0p", "processes")):
+        ratios = [b / a for a, b in zip(rows[floor], rows[ours])]
+        print(f"| {label} | {med(rows[floor]):.0f} | {med(rows[ours]):.0f} | "
+              f"{med(ratios):.2f} (" + ", ".join(f"{r:.2f}" for r in ratios) + ") | "
+              f"{1e3 / med(rows[ours]):.2f} |")
+    print()
+    print("| real time, one process | bare 1 kHz loop | project | project / loop |")
+    print("|---|---:|---:|---:|")
+    miss_loop = [b["deadline_miss_rate"] for b in rows["baseline"]]
+    miss_ours = [r["deadline_miss_rate"] for r in rows["realtime"]]
+    print(f"| deadline misses [%] | {100 * med(miss_loop):.3f} | {100 * med(miss_ours):.3f} | "
+          + (f"{med(miss_ours) / med(miss_loop):.2f}" if med(miss_loop) > 0 else "-") + " |")
+    print(f"| late or missing commands [%] | - | "
+          f"{100 * med(r['late_or_missing_rate'] for r in rows['realtime']):.3f} | - |")
+    print(f"| command latency p50 / p99 [us] | - | "
+          f"{med(r['latency_p50_us'] for r in rows['realtime']):.0f} / "
+          f"{med(r['latency_p99_us'] for r in rows['realtime']):.0f} | - |")
+    print(f"| wake-up lateness p50 / p99 [us] | {med(b['wake_p50_us'] for b in rows['baseline']):.0f}"
+          f" / {med(b['wake_p99_us'] for b in rows['baseline']):.0f} | - | - |")
 
 
 if __name__ == "__main__":
