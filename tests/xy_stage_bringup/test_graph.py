@@ -94,9 +94,9 @@ def test_rerun_recording_holds_every_tick(lockstep_runs):
     rows = {}
     for chunk in rerun.chunk.RrdReader(out / "recording.rrd").stream():
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-    for entity in ("/xy/actual", "/xy/reference", "/current/x", "/error/y", "/adaptation/x/s",
-                   "/adaptation/y/theta_p_norm"):
-        assert rows[entity] == 301, entity
+    for entity in ("/xy/stage/actual", "/position/x", "/current/x", "/tracking_error/y",
+                   "/adaptation/s/x", "/contour_error"):
+        assert rows[entity] - (entity != "/xy/stage/actual") == 301, entity   # + static style
 
 
 def test_same_config_gives_the_same_bag(lockstep_runs, short_preset, tmp_path):

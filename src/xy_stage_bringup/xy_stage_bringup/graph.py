@@ -306,7 +306,7 @@ def run_graph(opts: RunOptions) -> dict:
         # live to a viewer: stream during the run (an .rrd file is written from the bag after
         # the run instead, which costs the 1 kHz loop nothing)
         from xy_stage_bringup.rerun_sink import RerunSink
-        sink = RerunSink(opts.rerun, recording_name=out.name)
+        sink = RerunSink.for_run(opts, recording_name=out.name)
     bag_path = out / "bag"
     interrupted: list[str] = []
     previous = {s: signal.signal(s, lambda n, f: interrupted.append(signal.Signals(n).name))
