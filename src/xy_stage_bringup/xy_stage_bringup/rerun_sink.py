@@ -60,7 +60,7 @@ LIVE_ERROR_SCALE_UM = 250.0    # a live stream cannot know its largest error in 
 ERROR_SHARE = 0.15             # the magnified view draws the largest contour error at no
                                # more than 15 % of the path's size (the report: 10 %)
 MARGIN_SHARE = 0.15            # the XY views' margin around the path, of its size; below
-BOTTOM_MARGINS = 3.3           # it, this many margins (tick labels, colour bar, note)
+BOTTOM_MARGINS = 3.6           # it, this many margins (tick labels, colour bar, note)
 ROW_LAG_TICKS = 5              # live: a tick's row goes out once a state 5 ticks newer came
 ACTUAL_RADIUS = rr.Radius.ui_points(1.5)
 REFERENCE_RADIUS = rr.Radius.ui_points(3.0)
@@ -325,8 +325,12 @@ class Collector:
         if topic == topics.JOINT_STATES:
             msg = store.deserialize_cdr(data, STATE_TYPE)
             if self._joints is None:
+                from xy_stage_bringup.bag import BagError
                 from xy_stage_bringup.runs import joint_indices
-                self._joints = joint_indices(msg, self.joint_names, topic)
+                try:
+                    self._joints = joint_indices(msg, self.joint_names, topic)
+                except BagError:          # never fail a run over a picture: the first two
+                    self._joints = (0, 1)
             i, j = self._joints
             self.states[_stamp(msg.header)] = (msg.position[i], msg.position[j])
         elif topic == topics.SETPOINT:
@@ -535,15 +539,15 @@ class RerunSink:
                  + [[[bx0 - m, y], [bx1 + m, y]] for y in ys])
         x_ticks = [x for x in xs if bx0 - 0.2 * m <= x <= bx1 + 0.2 * m]
         y_ticks = [y for y in ys if by0 - 0.2 * m <= y <= by1 + 0.2 * m]
-        spots = ([[x, by0 - 1.35 * m] for x in x_ticks] + [[bx0 - 0.55 * m, y] for y in y_ticks]
-                 + [[bx0 - 1.1 * m, by0 - 1.35 * m], [bx0 - 0.55 * m, by1 + 0.6 * m]])
+        spots = ([[x, by0 - 1.3 * m] for x in x_ticks] + [[bx0 - 0.55 * m, y] for y in y_ticks]
+                 + [[bx0 - 1.1 * m, by0 - 1.3 * m], [bx0 - 0.55 * m, by1 + 0.6 * m]])
         labels = [f"{x:g}" for x in x_ticks] + [f"{y:g}" for y in y_ticks] + ["x [mm]", "y [mm]"]
         for view in ("/xy", "/xy_magnified"):
             self._log(f"{view}/stage/grid", rr.LineStrips2D(
                 lines, colors=[GRID_COLOUR], radii=[rr.Radius.ui_points(0.35)], draw_order=1.0))
             self._text(f"{view}/stage/grid_labels", spots, labels)
         # the colour bar of the actual path, in the margin below the tick labels
-        bar_y = by0 - 2.0 * m
+        bar_y = by0 - 2.2 * m
         width = bx1 - bx0
         bar = np.linspace(bx0 + 0.15 * width, bx1 - 0.15 * width, 26)
         segments = [[[bar[i], bar_y], [bar[i + 1], bar_y]] for i in range(len(bar) - 1)]
@@ -556,7 +560,7 @@ class RerunSink:
         self._text("/xy_magnified/stage/legend", [[bx0 + 0.5 * width, bar_y]],
                    [f"grey: reference; red: actual, contour error ×{self.magnification:g}"])
         if self.note:
-            self._text("/xy/stage/note", [[bx0 + 0.5 * width, by0 - 2.7 * m]], [self.note])
+            self._text("/xy/stage/note", [[bx0 + 0.5 * width, by0 - 3.0 * m]], [self.note])
 
     def _log_reference(self, path_m: np.ndarray) -> None:
         strip = rr.LineStrips2D([path_m * 1e3], colors=[PATH_REFERENCE_COLOUR],
