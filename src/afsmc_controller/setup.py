@@ -15,7 +15,8 @@ setup(
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
     description=(
-        "FSMC-sgn, FSMC-sat and AFSMC axis controllers: the control-law core and the per-axis controller node."
+        "FSMC-sgn, FSMC-sat and AFSMC axis controllers: the control-law core and the per-axis "
+        "controller node."
     ),
     license="Apache-2.0",
     entry_points={"console_scripts": [
