@@ -18,10 +18,11 @@ import time
 
 import numpy as np
 
-from afsmc_controller.controller import control_step, initial_adaptive_state
+from afsmc_controller.controller import controller_step, initial_adaptive_state
+from afsmc_controller.estimator import initial_estimator_state
 from xy_stage_bringup.batch import run_batch
 from xy_stage_bringup.presets import load_preset
-from xy_stage_sim.plant import initial_state, measure, plant_step
+from xy_stage_sim.plant import initial_sensor, initial_state, measure, plant_step
 
 
 def single_lane_axis_step(preset, steps: int) -> float:
@@ -31,12 +32,12 @@ def single_lane_axis_step(preset, steps: int) -> float:
     ts, substeps = preset.sample_time, preset.substeps
     reference = contour.sample(np.arange(steps) * ts)
     adaptive, state = initial_adaptive_state(ctrl), initial_state(reference[0, 0])
-    measured = state[0]
+    estimator, sensor = initial_estimator_state(ctrl), initial_sensor()
     start = time.perf_counter()
     for k in range(steps):
         r = reference[k]
-        measured, velocity = measure(plant, state, measured, ts)
-        u = control_step(ctrl, adaptive, measured, velocity, r[0], r[2], r[4])[0]
+        measured, velocity = measure(plant, state, sensor, k, ts)
+        u = controller_step(ctrl, adaptive, estimator, measured, velocity, r[0], r[2], r[4])[0]
         plant_step(plant, state, u, 0.0, k * ts, ts, substeps)
     return (time.perf_counter() - start) / steps
 

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from afsmc_controller.controller import (AdaptiveState, ControllerParams,
-                                         adapt, control_step, eta_delta, initial_adaptive_state,
-                                         project_onto_ball)
+from afsmc_controller.controller import (CONTROLLER_NAMES, AdaptiveState, ControllerParams,
+                                         adapt, control_step, controller_step, eta_delta,
+                                         initial_adaptive_state, project_onto_ball)
+from afsmc_controller.estimator import initial_estimator_state
 from afsmc_controller.fuzzy import fuzzy_basis, switching_basis
 from afsmc_controller.parameters import CONTROLLER_PARAMETERS, controller_params
 
@@ -25,7 +26,7 @@ def random_measurement():
     return x, v, x + RNG.uniform(-1e-4, 1e-4), v + RNG.uniform(-1e-3, 1e-3), RNG.uniform(-0.1, 0.1)
 
 
-@pytest.mark.parametrize("law", ["sgn", "sat", "afsmc"])
+@pytest.mark.parametrize("law", ["sgn", "sat", "sat_phi", "afsmc"])
 def test_sliding_condition_holds_when_f_and_g_are_known(law):
     # plant x'' = f + g u with f, g constant; theta_f = f, theta_g = g and no adaptation,
     # so f^ = f and g^ = g exactly (sum xi = 1): the law of Eq. 14 gives s s' <= -eta |s|.
@@ -41,7 +42,8 @@ def test_sliding_condition_holds_when_f_and_g_are_known(law):
         accel = f + g * u                                  # x'' [mm/s^2]
         s_dot = -p.k1 * e_dot - am / p.length_unit + accel  # Eq. 13
         assert s_dot == pytest.approx(-u_p, abs=1e-9 * (1 + abs(u_p)))
-        if law != "sat" or abs(s) >= p.boundary_layer:
+        if (law != "sat" or abs(s) >= p.boundary_layer) and \
+                (law != "sat_phi" or abs(s) >= p.phi_boundary_layer):
             if law != "afsmc" or abs(s) > 6.0:             # the fuzzy switch saturates only far out
                 assert s * s_dot <= -p.eta * abs(s) + 1e-9
 
@@ -69,6 +71,81 @@ def test_sat_is_linear_inside_the_boundary_layer():
     st = initial_adaptive_state(p)
     *_, s, _, _, u_p = control_step(p, st, 0.0, 0.0, 0.0, 0.00001, 0.0)   # s = -0.01 mm/s
     assert u_p == pytest.approx(eta_delta(p) * s / p.boundary_layer)
+
+
+def test_sat_phi_uses_afsmcs_boundary_layer():
+    p = params(controller="sat_phi", r1=0.0, r2=0.0, phi_boundary_layer=0.781)
+    *_, s, _, _, u_p = control_step(p, initial_adaptive_state(p), 0.0, 0.0, 0.0, 0.0002, 0.0)
+    assert s == pytest.approx(-0.2) and u_p == pytest.approx(eta_delta(p) * s / 0.781)
+    # the tuned switch (b = 0, ZO width Phi, slope 4/Phi) has sat_phi's slope at s = 0
+    phi = 0.781
+    afsmc = params(controller="afsmc", r1=0.0, r2=0.0, r3=0.0, psi_breakpoint=0.0,
+                   psi_zero_width=phi, psi_slope=4.0 / phi)
+    tiny = 1e-6
+    *_, u_p_afsmc = control_step(afsmc, initial_adaptive_state(afsmc), 0.0, 0.0, 0.0,
+                                 -tiny * 1e-3, 0.0)
+    assert u_p_afsmc / tiny == pytest.approx(eta_delta(afsmc) / phi, rel=1e-6)
+
+
+def pid(**changes):
+    return params(controller="pid_ff", position_bandwidth=100.0, velocity_bandwidth=400.0,
+                  velocity_integral_corner=100.0, model_gain=320.0, **changes)
+
+
+def test_pid_ff_is_a_cascade_with_feed_forward():
+    p = pid()
+    st = initial_adaptive_state(p)
+    x, v, ym, vm, am = 0.001, 0.002, 0.00101, 0.0025, 0.03      # e = 0.01 mm, e' = 0.5 mm/s
+    u, e, e_dot, s, f_hat, g_hat, u_p = control_step(p, st, x, v, ym, vm, am)
+    e_v = 0.5 + 100.0 * 0.01                                     # v_cmd - v [mm/s]
+    assert (e, e_dot, s) == pytest.approx((0.01, 0.5, -e_v))
+    assert u_p == pytest.approx(400.0 * e_v)                     # integral still 0
+    assert u == pytest.approx((30.0 + 400.0 * e_v) / 320.0)      # a_ref + PI, over Kt/M
+    assert st.integral[0] == pytest.approx(1e-3 * e_v)           # one Euler step
+    u2, *_ = control_step(p, st, x, v, ym, vm, am)
+    assert u2 == pytest.approx((30.0 + 400.0 * (e_v + 100.0 * 1e-3 * e_v)) / 320.0)
+    assert np.all(st.theta_f == 0.0) and np.all(st.theta_g == p.theta_g_initial)   # no adaptation
+
+
+def test_pid_ff_holds_its_integral_at_the_current_limit():
+    p = pid(current_limit=0.5)
+    st = initial_adaptive_state(p)
+    for _ in range(50):          # 1 mm behind: the demand is far beyond 0.5 A
+        u, *_ = control_step(p, st, 0.0, 0.0, 0.001, 0.0, 0.0)
+        assert u == 0.5
+    assert st.integral[0] == 0.0
+    u, *_ = control_step(p, st, 0.0, 0.0, -0.001, 0.0, 0.0)      # saturated the other way
+    assert u == -0.5 and st.integral[0] == 0.0
+    u, *_ = control_step(p, st, 0.0, 0.0, 1e-6, 0.0, 0.0)        # inside the limit: integrates
+    assert 0.0 < u < 0.5 and st.integral[0] > 0.0
+
+
+def test_pid_ff_tracks_a_ramp_on_a_mass_with_friction():
+    # x'' = b u - a x' + d with a wrong d: the integral removes the steady error
+    p, b, a, d = pid(), 320.0, 33.3, -150.0
+    st = initial_adaptive_state(p)
+    x = v = 0.0
+    ts = p.sample_time
+    for k in range(3000):
+        t = k * ts
+        u, *_ = control_step(p, st, x * 1e-3, v * 1e-3, 10.0 * t * 1e-3, 10.0 * 1e-3, 0.0)
+        for _ in range(10):
+            acc = b * u - a * v + d
+            x, v = x + 0.1 * ts * v, v + 0.1 * ts * acc
+    assert abs(10.0 * 3000 * ts - x) < 1e-3            # [mm]: below a micrometre
+
+
+@pytest.mark.parametrize("law", CONTROLLER_NAMES)
+def test_controller_step_is_estimate_then_law(law):
+    p = params(controller=law)
+    a, b = initial_adaptive_state(p), initial_adaptive_state(p)
+    est = initial_estimator_state(p)
+    for _ in range(5):
+        m = random_measurement()
+        whole = controller_step(p, a, est, *m)
+        assert whole[:7] == control_step(p, b, *m)    # difference: the reading as it is
+        assert whole[7:] == (m[0], m[1], 0.0)
+    assert est.count[0] == 5 and est.inputs[4] == whole[0]
 
 
 def test_afsmc_switch_starts_at_the_minimiser_of_eq_28():
@@ -173,25 +250,28 @@ def test_printed_projection_follows_eq_25_sign():
     p = params(controller="afsmc", projection_printed=True, ball_at_initial=False,
                theta_p_initial_scale=0.0, bound_p=1.0)
     st = AdaptiveState(np.zeros(25), np.full(25, 320.0), np.array([0.0, 0.0, 1.0]),
-                       np.zeros(25), np.zeros(25), np.zeros(3))
+                       np.zeros(25), np.zeros(25), np.zeros(3), np.zeros(1))
     psi = np.array([0.0, 0.0, 1.0])
     adapt(p, st, 10.0, np.full(25, 1 / 25), 0.0, psi)
     assert np.linalg.norm(st.theta_p) > 1.0          # left the ball, as printed
     corrected = params(controller="afsmc", ball_at_initial=False, theta_p_initial_scale=0.0,
                        bound_p=1.0)
     st2 = AdaptiveState(np.zeros(25), np.full(25, 320.0), np.array([0.0, 0.0, 1.0]),
-                        np.zeros(25), np.zeros(25), np.zeros(3))
+                        np.zeros(25), np.zeros(25), np.zeros(3), np.zeros(1))
     adapt(corrected, st2, 10.0, np.full(25, 1 / 25), 0.0, psi)
     assert np.linalg.norm(st2.theta_p) == pytest.approx(1.0)
 
 
-def test_numba_and_plain_python_control_steps_agree():
-    p = params(controller="afsmc")
+@pytest.mark.parametrize("law", CONTROLLER_NAMES)
+@pytest.mark.parametrize("estimator", ["difference", "observer"])
+def test_numba_and_plain_python_control_steps_agree(law, estimator):
+    p = params(controller=law, estimator=estimator, observer_delay=2)
     a, b = initial_adaptive_state(p), initial_adaptive_state(p)
+    ea, eb = initial_estimator_state(p), initial_estimator_state(p)
     for _ in range(20):
         m = random_measurement()
-        out_a = control_step(p, a, *m)
-        out_b = control_step.py_func(p, b, *m)
+        out_a = controller_step(p, a, ea, *m)
+        out_b = controller_step.py_func(p, b, eb, *m)
         np.testing.assert_allclose(out_a, out_b, rtol=1e-13, atol=1e-15)
-    for x, y in zip(a, b):
+    for x, y in zip((*a, *ea), (*b, *eb)):
         np.testing.assert_allclose(x, y, rtol=1e-13)

@@ -21,9 +21,40 @@ def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name
     return path
 
 
+SENSING = {"encoder_resolution": "1.0e-7", "position_noise": "5.0e-9", "measurement_delay": "1"}
+
+
+def write_sensing_preset(directory, name="sensing", encoder=True):
+    """The short preset as a real stage measures it: 0.1 um encoders (unless not
+    ``encoder``), 5 nm RMS of seeded position noise and one sample of transport delay on
+    both axes, and every law on the observer (which knows the delay)."""
+    text = write_short_preset(directory, name=name).read_text()
+    sensing = SENSING if encoder else {k: v for k, v in SENSING.items()
+                                       if k != "encoder_resolution"}
+    lines = "".join(f"      {key}: {value}\n" for key, value in sensing.items())
+    for friction in ("      static_friction: 0.24\n", "      static_friction: 0.20\n"):
+        assert text.count(friction) == 1
+        text = text.replace(friction, friction + lines)
+    text = text.replace("/stage:\n  ros__parameters:\n",
+                        "/stage:\n  ros__parameters:\n    noise_seed: 7\n")
+    estimator = "    estimator: difference                   # the drive's reading\n"
+    assert text.count(estimator) == 2
+    text = text.replace(estimator, "    estimator: observer\n").replace(
+        "    observer_delay: 0\n", "    observer_delay: 1\n")
+    path = directory / f"{name}.yaml"
+    path.write_text(text)
+    return path
+
+
 @pytest.fixture(scope="session")
 def short_preset(tmp_path_factory):
     return write_short_preset(tmp_path_factory.mktemp("preset"))
+
+
+@pytest.fixture(scope="session")
+def sensing_preset(tmp_path_factory):
+    """``write_sensing_preset``: encoder, seeded noise, delay, the observer on."""
+    return write_sensing_preset(tmp_path_factory.mktemp("sensing"))
 
 
 @pytest.fixture

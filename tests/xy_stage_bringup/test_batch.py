@@ -8,26 +8,56 @@ import textwrap
 import numpy as np
 import pytest
 
+from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_bringup.batch import COLUMN, run_batch, run_case
 from xy_stage_bringup.presets import load_preset
 
-def test_compiled_engine_equals_plain_python(short_preset, tmp_path):
+sys.path.insert(0, os.path.dirname(__file__))
+from conftest import write_sensing_preset  # noqa: E402
+
+@pytest.mark.parametrize("sensing", [False, True])
+def test_compiled_engine_equals_plain_python(sensing, short_preset, tmp_path):
+    # with sensing: seeded noise, a delay and the observer, but no encoder step: rounding
+    # to a step is discontinuous, so the last-bit differences between compiled and plain
+    # Python maths (exp, log) would flip a reading somewhere and the runs part ways; the
+    # compiled sensor itself equals its plain-Python original (tests/xy_stage_sim)
+    preset_path = write_sensing_preset(tmp_path, encoder=False) if sensing else short_preset
     script = textwrap.dedent(f"""
         import json, sys
+        from afsmc_controller.controller import CONTROLLER_NAMES
         from xy_stage_bringup.batch import run_case
         from xy_stage_bringup.presets import load_preset
-        preset = load_preset({str(short_preset)!r})
-        out = {{c: run_case(preset, "four_leaf", c).trace.tolist() for c in ("sgn", "sat", "afsmc")}}
+        preset = load_preset({str(preset_path)!r})
+        out = {{c: run_case(preset, "four_leaf", c).trace.tolist() for c in CONTROLLER_NAMES}}
         json.dump(out, open(sys.argv[1], "w"))
     """)
     out = tmp_path / "plain.json"
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     subprocess.run([sys.executable, "-c", script, str(out)], check=True, env=env, timeout=600)
     plain = json.loads(out.read_text())
-    preset = load_preset(short_preset)
+    preset = load_preset(preset_path)
+    assert set(plain) == set(CONTROLLER_NAMES)
     for controller, trace in plain.items():
         compiled = run_case(preset, "four_leaf", controller).trace
         np.testing.assert_allclose(compiled, np.array(trace), rtol=1e-12, atol=1e-15)
+
+
+def test_sensing_preset_reads_noisy_delayed_positions_and_estimates(sensing_preset):
+    result = run_case(load_preset(sensing_preset), "circle", "afsmc")
+    x, meas, est = result.column("x"), result.column("meas_x"), result.column("est_x")
+    steps = meas / 1e-7
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)    # whole encoder steps
+    lag = np.abs(meas[1:] - x[:-1]).max()          # one sample late, within a step or so
+    assert lag < 1.5e-7 < np.abs(meas[1:] - x[1:]).max()
+    assert np.abs(est - x)[50:].max() < np.abs(meas - x)[50:].max()  # the observer does better
+    assert np.all(result.column("est_dx")[3:] != 0.0)   # (the first readings say nothing)
+
+
+def test_difference_estimator_records_the_reading(short_preset):
+    result = run_case(load_preset(short_preset), "star", "pid_ff")
+    np.testing.assert_array_equal(result.column("est_x"), result.column("meas_x"))
+    np.testing.assert_array_equal(result.column("est_vx"), result.column("vx"))   # exact
+    assert np.all(result.column("est_dx") == 0.0)
 
 
 def test_runs_are_deterministic(short_preset):
@@ -54,7 +84,7 @@ def reference_results():
 
 
 def test_reference_tracks_every_contour(reference_results):
-    assert len(reference_results) == 12
+    assert len(reference_results) == 20               # 4 contours x 5 laws
     for result in reference_results.values():
         m = result.metrics
         assert all(np.isfinite(v) for v in m.values())
@@ -73,7 +103,9 @@ def test_afsmc_chatters_less_than_sgn_and_sat(reference_results):
 
 
 def test_paper_preset_never_breaks_away():
-    results, _ = run_batch(load_preset("paper"), contours=("star", "window"))
+    # the paper's laws, taken literally (pid_ff's integral, not in the paper, breaks away)
+    results, _ = run_batch(load_preset("paper"), contours=("star", "window"),
+                           controllers=("sgn", "sat", "afsmc"))
     for result in results:
         for axis in "xy":
             position = result.column(axis)

@@ -64,7 +64,7 @@ def write(tmp_path, text):
     ("/stage:\n  ros__parameters:\n    substeps: 10.0\n", "'substeps' expects a integer"),
     ("/x/controller:\n  ros__parameters:\n    k1: 10\n", "'k1' expects a double, got integer"),
     ("/x/controller:\n  ros__parameters:\n    k2: 1.0\n", "unknown parameter 'k2'"),
-    ("/x/controller:\n  ros__parameters:\n    controller: pid\n", "must be one of sgn, sat, afsmc"),
+    ("/x/controller:\n  ros__parameters:\n    controller: pid\n", "must be one of sgn, sat, sat_phi, pid_ff, afsmc"),
     ("/stage:\n  ros__parameters:\n    x:\n      mass: -3.0\n", "'x.mass' must be in"),
     ("/stage:\n  ros__parameters:\n    x:\n      mass: .nan\n", "'x.mass' must be finite"),
     ("/z/controller:\n  ros__parameters:\n    k1: 1.0\n", "unknown node '/z/controller'"),

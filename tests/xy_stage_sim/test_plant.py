@@ -4,9 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from xy_stage_sim.plant import (I, STUCK, V, X, AxisPlant, encoder_position, initial_state,
-                                measure, plant_step, stribeck_friction)
-from xy_stage_sim.parameters import AXIS_PARAMETERS
+from xy_stage_sim.plant import (I, MAX_MEASUREMENT_DELAY, STUCK, V, X, AxisPlant,
+                                counter_gaussian, counter_uniform, encoder_position,
+                                exact_sensing, initial_sensor, initial_state, measure,
+                                plant_step, sensor_reading, stribeck_friction)
+from xy_stage_sim.parameters import AXIS_PARAMETERS, axis_plant, stage_parameter_schema
 
 TS = 1e-3
 
@@ -14,6 +16,7 @@ TS = 1e-3
 def make_plant(**changes) -> AxisPlant:
     values = {name: spec["default"] for name, spec in AXIS_PARAMETERS.items()
               if name in AxisPlant._fields}
+    values.update(noise_seed=0, noise_stream=0)
     values.update(changes)
     return AxisPlant(**values)
 
@@ -161,12 +164,94 @@ def test_cross_coupling_and_disturbance_add_force():
 def test_encoder_quantises_position_and_differences_velocity():
     plant = make_plant(encoder_resolution=1e-6)
     assert encoder_position(plant, 1.2345678e-3) == pytest.approx(1.235e-3, abs=1e-15)
-    state = initial_state(2.0004e-3)
-    position, velocity = measure(plant, state, 1.999e-3, TS)
-    assert position == pytest.approx(2.0e-3, abs=1e-15)
+    sensor = initial_sensor()
+    first, v0 = measure(plant, initial_state(1.9996e-3), sensor, 0, TS)
+    assert first == pytest.approx(2.0e-3, abs=1e-15) and v0 == 0.0     # tick 0: at rest
+    position, velocity = measure(plant, initial_state(2.0006e-3), sensor, 1, TS)
+    assert position == pytest.approx(2.001e-3, abs=1e-15)
     assert velocity == pytest.approx(1e-6 / TS, rel=1e-9)
     exact = make_plant()
-    assert measure(exact, state, 0.0, TS) == (state[X], state[V])
+    state = initial_state(2.0004e-3)
+    state[V] = 0.0123
+    assert exact_sensing(exact) and not exact_sensing(plant)
+    assert measure(exact, state, initial_sensor(), 5, TS) == (state[X], state[V])
+
+
+def positions_read(plant, positions):
+    """The (position, velocity) readings of ``positions`` at ticks 0, 1, 2, ..."""
+    sensor = initial_sensor()
+    readings = []
+    for k, x in enumerate(positions):
+        readings.append(measure(plant, initial_state(x), sensor, k, TS))
+    return np.array(readings)
+
+
+def test_counter_noise_is_standard_normal_white_and_keyed():
+    n = np.array([counter_gaussian(3, 0, k) for k in range(40000)])
+    assert abs(n.mean()) < 4.0 / math.sqrt(n.size)
+    assert abs(n.std() - 1.0) < 4.0 / math.sqrt(2 * n.size)
+    assert abs(np.corrcoef(n[1:], n[:-1])[0, 1]) < 4.0 / math.sqrt(n.size)
+    other_axis = np.array([counter_gaussian(3, 1, k) for k in range(40000)])
+    other_seed = np.array([counter_gaussian(4, 0, k) for k in range(40000)])
+    for other in (other_axis, other_seed):
+        assert abs(np.corrcoef(n, other)[0, 1]) < 4.0 / math.sqrt(n.size)
+    # a pure function of its keys: the same number whenever and wherever it is drawn
+    assert counter_gaussian(3, 0, 12345) == n[12345]
+    for key in ((0, 0, 0, 0), (2**31 - 1, 1, 2**40 + 7, 1), (9, 1, 10**9, 0)):
+        assert counter_uniform(*key) == counter_uniform.py_func(*key)
+        assert 0.0 < counter_uniform(*key) < 1.0
+
+
+def test_position_noise_has_the_given_rms_and_is_seeded():
+    sigma = 5e-9
+    plant = make_plant(position_noise=sigma, noise_seed=11)
+    readings = positions_read(plant, np.full(20000, 1e-3))[:, 0]
+    error = readings - 1e-3
+    assert np.std(error) == pytest.approx(sigma, rel=0.05)
+    assert abs(np.mean(error)) < 4 * sigma / math.sqrt(error.size)
+    np.testing.assert_array_equal(readings, positions_read(plant, np.full(20000, 1e-3))[:, 0])
+    again = positions_read(plant._replace(noise_seed=12), np.full(200, 1e-3))[:, 0]
+    assert not np.array_equal(again, readings[:200])
+    y_axis = positions_read(plant._replace(noise_stream=1), np.full(200, 1e-3))[:, 0]
+    assert not np.array_equal(y_axis, readings[:200])
+    # noise first, then the encoder: every reading is a whole number of encoder steps
+    coarse = make_plant(position_noise=3e-8, encoder_resolution=1e-7, noise_seed=11)
+    steps = positions_read(coarse, np.full(500, 1.23e-3))[:, 0] / 1e-7
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+    assert len(set(np.round(steps))) > 1
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3, MAX_MEASUREMENT_DELAY])
+def test_transport_delay_reports_the_reading_of_d_samples_ago(delay):
+    plant = make_plant(measurement_delay=delay, encoder_resolution=1e-9, position_noise=1e-9,
+                       noise_seed=5)
+    positions = 1e-3 * np.sin(np.arange(120) * 0.05)
+    raw = np.array([sensor_reading(plant, x, k) for k, x in enumerate(positions)])
+    readings = positions_read(plant, positions)
+    expected = np.concatenate([np.full(delay, raw[0]), raw[:raw.size - delay]])
+    np.testing.assert_array_equal(readings[:, 0], expected)
+    np.testing.assert_allclose(readings[:, 1], np.diff(expected, prepend=expected[0]) / TS,
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_sensing_parameters_reach_the_plant():
+    schema = stage_parameter_schema()
+    values = {name: spec["default"] for name, spec in schema.items()}
+    values.update({"noise_seed": 42, "y.position_noise": 2e-9, "y.measurement_delay": 2})
+    x, y = axis_plant(values, "x"), axis_plant(values, "y")
+    assert (x.noise_seed, x.noise_stream, y.noise_seed, y.noise_stream) == (42, 0, 42, 1)
+    assert (y.position_noise, y.measurement_delay) == (2e-9, 2) and exact_sensing(x)
+    assert schema["x.measurement_delay"]["range"] == (0, MAX_MEASUREMENT_DELAY)
+
+
+def test_sensing_compiled_and_plain_python_agree():
+    plant = make_plant(encoder_resolution=1e-7, position_noise=4e-9, measurement_delay=2,
+                       noise_seed=8, noise_stream=1)
+    a, b = initial_sensor(), initial_sensor()
+    for k in range(60):
+        state = initial_state(1e-3 * math.cos(0.1 * k))
+        assert measure(plant, state, a, k, TS) == measure.py_func(plant, state, b, k, TS)
+    np.testing.assert_array_equal(a, b)
 
 
 def test_numba_and_plain_python_agree():

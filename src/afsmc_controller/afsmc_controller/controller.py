@@ -1,6 +1,7 @@
-"""Controller core: FSMC-sgn, FSMC-sat and AFSMC of Section 3 (Eq. 11-25).
+"""Controller core: FSMC-sgn, FSMC-sat and AFSMC of Section 3 (Eq. 11-25), and pid_ff.
 
-All three share the sliding surface and the adaptive fuzzy estimates of f and g::
+The four sliding-mode laws share the sliding surface and the adaptive fuzzy estimates of
+f and g::
 
     e = y_m - x,  s = -(k1 e + e')                                   (Eq. 11)
     u = [-f^(x) + k1 e' + y_m'' - u_p] / g^(x)                       (Eq. 18, design.md §5.2)
@@ -9,18 +10,42 @@ All three share the sliding surface and the adaptive fuzzy estimates of f and g:
 
 and differ in the switching term u_p:
 
-    sgn:   u_p = eta_D sgn(s)                                        (Eq. 14)
-    sat:   u_p = eta_D sat(s / Delta)
-    afsmc: u_p = theta_p' psi(s),  theta_p' = r3 s psi               (Eq. 18, 21)
+    sgn:     u_p = eta_D sgn(s)                                      (Eq. 14)
+    sat:     u_p = eta_D sat(s / Delta)          Delta = boundary_layer
+    sat_phi: u_p = eta_D sat(s / Phi)            Phi = phi_boundary_layer, AFSMC's layer
+    afsmc:   u_p = theta_p' psi(s),  theta_p' = r3 s psi             (Eq. 18, 21)
 
-with eta_D = D + eta. The controller works in its own length unit (``length_unit``
-metres, 1e-3 for the presets of design.md §5.1): positions, s, f^, g^ and every
-dimensional constant are in that unit; its output u is the current command i_q* [A].
+with eta_D = D + eta. ``sat_phi`` is FSMC-sat with the boundary layer of AFSMC's fuzzy
+switch: where psi has its slope at s = 0 equal to eta_D / Phi (the tuned presets: b = 0,
+ZO width Phi, slope 4/Phi), sat_phi is the linear part of AFSMC's switch without its
+adaptation, so a comparison with it shows what the adaptive switch adds over a boundary
+layer of the same width (docs/presets-sensing-draft.md).
+
+``pid_ff`` is the industrial baseline, a servo drive's position mode: a P position loop,
+a PI velocity loop, velocity and acceleration feed-forward from the reference, the same
+current limit, and no adaptation::
+
+    v_cmd = y_m' + w_p e                       P position loop + velocity feed-forward
+    e_v = v_cmd - x'                           (= e' + w_p e, i.e. -s with k1 = w_p)
+    a_cmd = y_m'' + w_v (e_v + w_i integral(e_v) dt)      PI velocity loop + accel. FF
+    u = a_cmd / b                              b = model_gain, the nominal Kt/M
+
+with w_p = ``position_bandwidth``, w_v = ``velocity_bandwidth`` and w_i =
+``velocity_integral_corner`` [rad/s]; the integral is held while u is at the current limit
+and e_v would drive it further (anti-windup).
+
+The controller works in its own length unit (``length_unit`` metres, 1e-3 for the presets
+of design.md §5.1): positions, s, f^, g^ and every dimensional constant are in that unit;
+its output u is the current command i_q* [A].
 
 One call of ``control_step`` is one control sample (design.md §5.7): compute u_k from the
-measurement, then update theta by one Euler step of Ts with s_k, xi_k, u_k, psi_k, project
-each theta onto its ball and apply the floor theta_g,i >= epsilon. No ROS; compiled with
-numba, with the plain-Python original as ``control_step.py_func``.
+position and velocity given, then update theta by one Euler step of Ts with s_k, xi_k,
+u_k, psi_k, project each theta onto its ball and apply the floor theta_g,i >= epsilon (for
+pid_ff: one Euler step of the integral). ``controller_step`` is the whole sample as the node
+and the batch engine run it: the estimator (``afsmc_controller.estimator``: the drive's
+reading, or the observer) gives the position and velocity, then ``control_step``, then the
+command goes back to the estimator. No ROS; compiled with numba, with the plain-Python
+originals as ``.py_func``.
 """
 from __future__ import annotations
 
@@ -30,16 +55,17 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from afsmc_controller.estimator import estimate, record_input
 from afsmc_controller.fuzzy import PSI_COUNT, RULE_COUNT, fuzzy_basis, switching_basis
 
-SGN, SAT, AFSMC = 0, 1, 2
-CONTROLLER_NAMES = ("sgn", "sat", "afsmc")
+SGN, SAT, SAT_PHI, PID_FF, AFSMC = 0, 1, 2, 3, 4
+CONTROLLER_NAMES = ("sgn", "sat", "sat_phi", "pid_ff", "afsmc")   # the order of the tables
 
 
 class ControllerParams(NamedTuple):
     """Gains and design constants of one axis controller (see ``config/*.yaml``)."""
 
-    law: int                      # SGN, SAT or AFSMC
+    law: int                      # SGN, SAT, SAT_PHI, PID_FF or AFSMC
     sample_time: float            # Ts [s]
     length_unit: float            # the controller's length unit [m]
     k1: float                     # sliding surface slope [1/s]
@@ -68,10 +94,20 @@ class ControllerParams(NamedTuple):
     use_error_in_equivalent: bool  # k1 e in Eq. 14/18 as printed, instead of k1 e'
     projection_printed: bool      # Eq. 22-25 conditions as printed (continuous-time form)
     current_limit: float          # |u| <= current_limit [A]
+    phi_boundary_layer: float     # Phi of sat_phi: AFSMC's boundary layer [unit/s]
+    position_bandwidth: float     # w_p of pid_ff [rad/s]
+    velocity_bandwidth: float     # w_v of pid_ff [rad/s]
+    velocity_integral_corner: float  # w_i of pid_ff [rad/s]
+    estimator: int                # estimator.DIFFERENCE or estimator.OBSERVER
+    observer_bandwidth: float     # w_o: the observer's triple pole [rad/s]
+    observer_delay: int           # transport delay the observer compensates [samples]
+    model_gain: float             # b = Kt/M, nominal [unit/s^2/A] (observer, pid_ff)
+    model_damping: float          # a = B/M, nominal [1/s] (observer)
 
 
 class AdaptiveState(NamedTuple):
-    """The adapted parameter vectors and the centres of their projection balls."""
+    """The adapted parameter vectors, the centres of their projection balls, and the
+    velocity-loop integral of pid_ff."""
 
     theta_f: np.ndarray   # (25,)
     theta_g: np.ndarray   # (25,)
@@ -79,6 +115,7 @@ class AdaptiveState(NamedTuple):
     centre_f: np.ndarray
     centre_g: np.ndarray
     centre_p: np.ndarray
+    integral: np.ndarray  # (1,): integral of e_v dt [unit] (pid_ff)
 
 
 def eta_delta(p: ControllerParams) -> float:
@@ -95,7 +132,7 @@ def initial_adaptive_state(p: ControllerParams) -> AdaptiveState:
         centres = (theta_f.copy(), theta_g.copy(), theta_p.copy())
     else:
         centres = (np.zeros(RULE_COUNT), np.zeros(RULE_COUNT), np.zeros(PSI_COUNT))
-    return AdaptiveState(theta_f, theta_g, theta_p, *centres)
+    return AdaptiveState(theta_f, theta_g, theta_p, *centres, np.zeros(1))
 
 
 @njit(cache=True)
@@ -193,16 +230,33 @@ def adapt(p, st, s, xi, u, psi):
 
 
 @njit(cache=True)
+def pid_ff_step(p, st, e, e_dot, ref_velocity, ref_acceleration):
+    """pid_ff in controller units: (u [A], e_v, PI output [unit/s^2]); updates the integral."""
+    e_v = e_dot + p.position_bandwidth * e        # v_cmd - v with v_cmd = y_m' + w_p e
+    feedback = p.velocity_bandwidth * (e_v + p.velocity_integral_corner * st.integral[0])
+    demand = (ref_acceleration + feedback) / p.model_gain
+    u = min(p.current_limit, max(-p.current_limit, demand))
+    if u == demand or e_v * demand < 0.0:         # anti-windup: hold it while it would wind up
+        st.integral[0] += p.sample_time * e_v
+    return u, e_v, feedback
+
+
+@njit(cache=True)
 def control_step(p, st, position, velocity, ref_position, ref_velocity, ref_acceleration):
     """One control sample. Inputs in SI (m, m/s, m/s^2); returns
     (u [A], e, e', s, f^, g^, u_p) with e, e', s, f^, g^, u_p in controller units.
-    ``st`` (the theta vectors) is updated in place.
+    ``st`` (the theta vectors) is updated in place. For pid_ff: s = -e_v, f^ = 0,
+    g^ = model_gain and u_p = the PI output of the velocity loop.
     """
     unit = p.length_unit
     x = position / unit
     v = velocity / unit
     e = ref_position / unit - x
     e_dot = ref_velocity / unit - v
+    if p.law == PID_FF:
+        u, e_v, feedback = pid_ff_step(p, st, e, e_dot, ref_velocity / unit,
+                                       ref_acceleration / unit)
+        return u, e, e_dot, -e_v, 0.0, p.model_gain, feedback
     s = -(p.k1 * e + e_dot)
     xi = fuzzy_basis(x, v, p.position_universe, p.position_width,
                      p.velocity_universe, p.velocity_width, p.clip_inputs)
@@ -215,9 +269,10 @@ def control_step(p, st, position, velocity, ref_position, ref_velocity, ref_acce
     if p.law == SGN:
         psi = np.zeros(3)
         u_p = gain * sign(s)
-    elif p.law == SAT:
+    elif p.law == SAT or p.law == SAT_PHI:
         psi = np.zeros(3)
-        u_p = gain * min(1.0, max(-1.0, s / p.boundary_layer))
+        layer = p.boundary_layer if p.law == SAT else p.phi_boundary_layer
+        u_p = gain * min(1.0, max(-1.0, s / layer))
     else:
         psi = switching_basis(s, p.psi_slope, p.psi_breakpoint, p.psi_zero_width,
                               p.psi_pm_printed)
@@ -233,3 +288,19 @@ def control_step(p, st, position, velocity, ref_position, ref_velocity, ref_acce
     u = min(p.current_limit, max(-p.current_limit, u))
     adapt(p, st, s, xi, u, psi)
     return u, e, e_dot, s, f_hat, g_hat, u_p
+
+
+@njit(cache=True)
+def controller_step(p, st, est, position, velocity, ref_position, ref_velocity,
+                    ref_acceleration):
+    """One whole control sample: estimate, control law, command back to the estimator.
+
+    ``position``, ``velocity``: the drive's reading of this tick (SI); ``est`` an
+    ``estimator.EstimatorState``. Returns (u, e, e', s, f^, g^, u_p) as ``control_step``,
+    then the position [m], velocity [m/s] and disturbance [m/s^2] the law worked on.
+    """
+    x_hat, v_hat, d_hat = estimate(p, est, position, velocity)
+    u, e, e_dot, s, f_hat, g_hat, u_p = control_step(p, st, x_hat, v_hat, ref_position,
+                                                     ref_velocity, ref_acceleration)
+    record_input(p, est, u)
+    return u, e, e_dot, s, f_hat, g_hat, u_p, x_hat, v_hat, d_hat

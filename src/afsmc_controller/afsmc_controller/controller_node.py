@@ -2,7 +2,8 @@
 ``afsmc_controller.controller``.
 
 Subscribes to ``/joint_states`` and ``/setpoint``; for every state of tick k it runs one
-control sample (``control_step``) with the setpoint of tick k and publishes
+control sample (``controller_step``: the estimator chosen by ``estimator``, then the law)
+with the setpoint of tick k and publishes
 ``/<axis>/command`` (i_q* for tick k) and ``/<axis>/controller_state``. Setpoints arrive
 ahead of time and are buffered by tick; before the first one the controller holds the
 earliest it has, after the last one it holds the end point. In lockstep a state whose
@@ -17,7 +18,8 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afsmc_controller.controller import initial_adaptive_state, control_step
+from afsmc_controller.controller import controller_step, initial_adaptive_state
+from afsmc_controller.estimator import initial_estimator_state
 from afsmc_controller.parameters import CONTROLLER_NODE_PARAMETERS, controller_params
 from stage_contract import topics
 from stage_contract.ros import (COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS, declare_schema,
@@ -26,7 +28,7 @@ from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
 
 
 class ControllerNode(Node):
-    """FSMC-sgn, FSMC-sat or AFSMC on one axis."""
+    """One control law (``controller``) with its estimator (``estimator``) on one axis."""
 
     def __init__(self, **kwargs):
         super().__init__(topics.CONTROLLER_NODE, **kwargs)
@@ -35,8 +37,10 @@ class ControllerNode(Node):
         self.joint = self.values["joint_name"] or self.axis
         self.params = controller_params(self.values)
         # the first call of a compiled function loads it (~0.2 s): do that now, not on tick 0
-        control_step(self.params, initial_adaptive_state(self.params), 0.0, 0.0, 0.0, 0.0, 0.0)
+        controller_step(self.params, initial_adaptive_state(self.params),
+                        initial_estimator_state(self.params), 0.0, 0.0, 0.0, 0.0, 0.0)
         self.adaptive = initial_adaptive_state(self.params)
+        self.estimator = initial_estimator_state(self.params)
         self.sample_ns = topics.seconds_to_ns(self.params.sample_time)
         self.setpoints: dict[int, ContourSetpoint] = {}
         self.first_tick: int | None = None
@@ -55,7 +59,7 @@ class ControllerNode(Node):
         self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
         self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
-                               f"(joint {self.joint!r})")
+                               f"(joint {self.joint!r}, estimator {self.values['estimator']})")
 
     def on_parameters(self, changes: dict) -> None:
         self.values.update(changes)
@@ -108,8 +112,8 @@ class ControllerNode(Node):
             ref = (setpoint.y, setpoint.vy, setpoint.ay)
         start = time.perf_counter()
         if all(math.isfinite(v) for v in (position, velocity, *ref)):
-            u, e, e_dot, s, f_hat, g_hat, u_p = control_step(self.params, self.adaptive,
-                                                             position, velocity, *ref)
+            u, e, e_dot, s, f_hat, g_hat, u_p, *_ = controller_step(
+                self.params, self.adaptive, self.estimator, position, velocity, *ref)
         else:
             self.get_logger().error(f"non-finite input at tick {tick}: position {position}, "
                                     f"velocity {velocity}, setpoint {ref}; commanding 0 A",

@@ -8,8 +8,11 @@ from __future__ import annotations
 import math
 
 from afsmc_controller.controller import CONTROLLER_NAMES, ControllerParams
+from afsmc_controller.estimator import ESTIMATOR_NAMES, MAX_OBSERVER_DELAY
 
-DYNAMIC = ("k1", "r1", "r2", "r3", "eta", "disturbance_bound", "boundary_layer", "current_limit")
+DYNAMIC = ("k1", "r1", "r2", "r3", "eta", "disturbance_bound", "boundary_layer", "current_limit",
+           "phi_boundary_layer", "position_bandwidth", "velocity_bandwidth",
+           "velocity_integral_corner")
 
 NODE_PARAMETERS = {
     "axis": dict(default="x", choices=("x", "y"), description="the axis this node controls"),
@@ -20,7 +23,9 @@ NODE_PARAMETERS = {
 
 CONTROLLER_PARAMETERS = {
     "controller": dict(default="afsmc", choices=CONTROLLER_NAMES,
-                       description="switching law: sgn (FSMC-sgn), sat (FSMC-sat) or afsmc"),
+                       description="control law: sgn (FSMC-sgn), sat (FSMC-sat with Delta), "
+                                   "sat_phi (FSMC-sat with AFSMC's boundary layer Phi), "
+                                   "pid_ff (servo-drive position mode) or afsmc"),
     "sample_time": dict(default=0.001, range=(1e-5, 0.1),
                         description="control sample time Ts, the Euler step of the adaptive laws [s]"),
     "length_unit": dict(default=0.001, range=(1e-9, 1.0),
@@ -69,6 +74,34 @@ CONTROLLER_PARAMETERS = {
                                description="projection conditions of Eq. 22-25 as printed"),
     "current_limit": dict(default=10.0, range=(1e-9, 1e6),
                           description="limit of the current command |i_q*| [A]"),
+    "phi_boundary_layer": dict(default=1.0, range=(1e-12, 1e9),
+                               description="Phi of sat_phi's sat(s/Phi): AFSMC's boundary "
+                                           "layer, eta_Delta over the slope of its fuzzy "
+                                           "switch at s = 0 [unit/s]"),
+    "position_bandwidth": dict(default=100.0, range=(0.0, 1e6),
+                               description="pid_ff: gain w_p of the P position loop [rad/s]"),
+    "velocity_bandwidth": dict(default=400.0, range=(0.0, 1e6),
+                               description="pid_ff: bandwidth w_v of the PI velocity loop "
+                                           "[rad/s]"),
+    "velocity_integral_corner": dict(default=100.0, range=(0.0, 1e6),
+                                     description="pid_ff: corner w_i of the velocity loop's "
+                                                 "integral action [rad/s]"),
+    "estimator": dict(default="difference", choices=ESTIMATOR_NAMES,
+                      description="what the law takes as position and velocity: difference "
+                                  "(the drive's reading: its position and its velocity, a "
+                                  "backward difference unless sensing is exact) or observer "
+                                  "(an extended-state observer on the nominal model)"),
+    "observer_bandwidth": dict(default=300.0, range=(1e-3, 1e6),
+                               description="observer: its triple pole w_o [rad/s], at "
+                                           "z = exp(-w_o Ts)"),
+    "observer_delay": dict(default=0, range=(0, MAX_OBSERVER_DELAY),
+                           description="observer: transport delay of the position reading it "
+                                       "compensates [samples]"),
+    "model_gain": dict(default=320.0, range=(1e-9, 1e12),
+                       description="nominal b = Kt/M of the observer and pid_ff "
+                                   "[unit/s^2/A]"),
+    "model_damping": dict(default=100.0 / 3.0, range=(0.0, 1e6),
+                          description="nominal a = B/M of the observer [1/s]"),
 }
 
 
@@ -79,5 +112,7 @@ CONTROLLER_NODE_PARAMETERS = {**NODE_PARAMETERS, **CONTROLLER_PARAMETERS}
 
 def controller_params(values: dict) -> ControllerParams:
     """Build ``ControllerParams`` from validated flat controller parameters."""
-    fields = {name: values[name] for name in ControllerParams._fields if name != "law"}
-    return ControllerParams(law=CONTROLLER_NAMES.index(values["controller"]), **fields)
+    fields = {name: values[name] for name in ControllerParams._fields
+              if name not in ("law", "estimator")}
+    return ControllerParams(law=CONTROLLER_NAMES.index(values["controller"]),
+                            estimator=ESTIMATOR_NAMES.index(values["estimator"]), **fields)

@@ -5,7 +5,12 @@
 # changed value carries a "tuned:" comment. docs/tuned_preset.md derives each change and
 # bench/tune_ablation.py measures each one alone and cumulatively. FSMC-sgn and FSMC-sat
 # (`xystage batch --preset tuned`) share every constant below except the switching term, so
-# they run at the same k1, current limit, universes and adaptation rates.
+# they run at the same k1, current limit, universes and adaptation rates. How each law is
+# tuned (docs/presets-sensing-draft.md): sgn and sat keep the reference's switch (Delta =
+# 0.05 mm/s: a 1 kHz bang-bang law); sat_phi is sat with AFSMC's boundary layer Phi, the
+# fair sat; pid_ff is a servo drive's position mode on the same time scale (w_p = k1,
+# w_v = 4 w_p, w_i = w_v / 4) with acceleration feed-forward through the nominal Kt/M.
+# Sensing is exact (no encoder step, noise or delay): the realistic preset adds them.
 # Symbols: Ts = 1 ms, eta_D = D + eta (x: 781, y: 965.29 mm/s^2),
 # Phi = eta_D Ts (x: 0.781, y: 0.96529 mm/s) the boundary layer of the fuzzy switch.
 /**:
@@ -92,6 +97,16 @@
     use_error_in_equivalent: false  # k1 e' in Eq. 14/18 (as Eq. 33 has it)
     projection_printed: false       # Euclidean projection, Eq. 25's sign corrected
     current_limit: 10.0
+    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    phi_boundary_layer: 0.781       # sat_phi: Phi = eta_D Ts, AFSMC's boundary layer (= psi_zero_width)
+    position_bandwidth: 100.0       # pid_ff: w_p = k1 = 0.1/Ts, the surface's time scale [rad/s]
+    velocity_bandwidth: 400.0       # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)
+    velocity_integral_corner: 100.0 # pid_ff: w_i = w_v / 4 (PI corner below w_v)
+    model_gain: 320.0               # nominal Kt/M [mm/s^2/A] (pid_ff's 1/b, observer)
+    model_damping: 33.333333333333336   # nominal B/M [1/s] (observer)
+    estimator: difference           # the drive's reading (exact on this stage)
+    observer_bandwidth: 300.0       # not used by the difference estimator
+    observer_delay: 0
 
 /y/controller:
   ros__parameters:
@@ -123,3 +138,13 @@
     use_error_in_equivalent: false
     projection_printed: false
     current_limit: 10.0
+    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    phi_boundary_layer: 0.9652857142857143  # sat_phi: Phi = eta_D Ts (= psi_zero_width)
+    position_bandwidth: 100.0       # pid_ff: as x
+    velocity_bandwidth: 400.0
+    velocity_integral_corner: 100.0
+    model_gain: 342.85714285714283  # nominal Kt/M
+    model_damping: 42.85714285714286    # nominal B/M [1/s]
+    estimator: difference
+    observer_bandwidth: 300.0
+    observer_delay: 0

@@ -1,9 +1,10 @@
 """Batch engine: any contour x controller x preset on the core objects, without ROS.
 
 One case is the loop of design.md §5.7, compiled with numba: at each sample t_k the
-encoder is read, each axis controller computes u_k and adapts, then the stage holds
-u_k over one sample while RK4 integrates the plant. The same core functions run in the
-ROS nodes, so a graph run reproduces a batch run.
+sensor is read (``plant.measure``: encoder, seeded noise, delay), each axis controller
+estimates its state (``estimator``), computes u_k and adapts, then the stage holds u_k
+over one sample while RK4 integrates the plant. The same core functions run in the ROS
+nodes, so a graph run reproduces a batch run.
 
 Samples k = 0..n are recorded (n = duration / Ts); the plant is stepped n times.
 """
@@ -15,35 +16,43 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from afsmc_controller.controller import CONTROLLER_NAMES, control_step, initial_adaptive_state
+from afsmc_controller.controller import (CONTROLLER_NAMES, controller_step,
+                                         initial_adaptive_state)
+from afsmc_controller.estimator import initial_estimator_state
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.presets import Preset
-from xy_stage_sim.plant import (I, V, X, AxisPlant, encoder_position, initial_state, measure,
+from xy_stage_sim.plant import (I, V, X, AxisPlant, SENSOR_SIZE, initial_state, measure,
                                 saturate, step_two_axes)
 
+# x, y, vx, vy: the true stage; meas_*: the drive's position reading; est_*: the position,
+# velocity and disturbance estimate the law worked on (the reading itself, the drive's
+# velocity and 0 with the difference estimator)
 COLUMNS = ("t", "ref_x", "ref_y", "x", "y", "vx", "vy", "meas_x", "meas_y",
            "u_x", "u_y", "iq_x", "iq_y", "s_x", "s_y", "f_hat_x", "f_hat_y",
-           "g_hat_x", "g_hat_y", "u_p_x", "u_p_y")
+           "g_hat_x", "g_hat_y", "u_p_x", "u_p_y",
+           "est_x", "est_y", "est_vx", "est_vy", "est_dx", "est_dy")
 COLUMN = {name: i for i, name in enumerate(COLUMNS)}
 
 
 @njit(cache=True, nogil=True)
-def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_y,
-             reference, sample_time, substeps, trace):
+def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, est_x, est_y, state_x,
+             state_y, reference, sample_time, substeps, trace):
     """Run one case in place: ``reference`` (n+1, 6) -> ``trace`` (n+1, len(COLUMNS))."""
     samples = reference.shape[0]
-    meas_x = encoder_position(plant_x, state_x[X])
-    meas_y = encoder_position(plant_y, state_y[X])
+    sensor_x = np.zeros(SENSOR_SIZE)
+    sensor_y = np.zeros(SENSOR_SIZE)
     carried_x = 0.0     # ideal current source: the current held since t_(k-1), as the
     carried_y = 0.0     # stage reports it (JointState effort / Kt); 0 before the first
     for k in range(samples):
         t = k * sample_time
-        meas_x, vel_x = measure(plant_x, state_x, meas_x, sample_time)
-        meas_y, vel_y = measure(plant_y, state_y, meas_y, sample_time)
+        meas_x, vel_x = measure(plant_x, state_x, sensor_x, k, sample_time)
+        meas_y, vel_y = measure(plant_y, state_y, sensor_y, k, sample_time)
         r = reference[k]
-        ux, _, _, sx, fx, gx, px = control_step(ctrl_x, adapt_x, meas_x, vel_x, r[0], r[2], r[4])
-        uy, _, _, sy, fy, gy, py = control_step(ctrl_y, adapt_y, meas_y, vel_y, r[1], r[3], r[5])
+        ux, _, _, sx, fx, gx, px, hx, hvx, hdx = controller_step(
+            ctrl_x, adapt_x, est_x, meas_x, vel_x, r[0], r[2], r[4])
+        uy, _, _, sy, fy, gy, py, hy, hvy, hdy = controller_step(
+            ctrl_y, adapt_y, est_y, meas_y, vel_y, r[1], r[3], r[5])
         row = trace[k]
         row[0] = t
         row[1] = r[0]
@@ -66,6 +75,12 @@ def simulate(plant_x, plant_y, ctrl_x, ctrl_y, adapt_x, adapt_y, state_x, state_
         row[18] = gy
         row[19] = px
         row[20] = py
+        row[21] = hx
+        row[22] = hy
+        row[23] = hvx
+        row[24] = hvy
+        row[25] = hdx
+        row[26] = hdy
         carried_x = saturate(ux, plant_x.current_limit)
         carried_y = saturate(uy, plant_y.current_limit)
         if k + 1 < samples:
@@ -101,7 +116,8 @@ def simulate_reference(preset: Preset, reference: np.ndarray, controller: str,
     state_x, state_y = initial_state(reference[0, 0]), initial_state(reference[0, 1])
     trace = np.zeros((reference.shape[0], len(COLUMNS)))
     simulate(plant_x, plant_y, ctrl_x, ctrl_y, initial_adaptive_state(ctrl_x),
-             initial_adaptive_state(ctrl_y), state_x, state_y,
+             initial_adaptive_state(ctrl_y), initial_estimator_state(ctrl_x),
+             initial_estimator_state(ctrl_y), state_x, state_y,
              np.ascontiguousarray(reference, dtype=np.float64), preset.sample_time,
              preset.substeps, trace)
     return trace

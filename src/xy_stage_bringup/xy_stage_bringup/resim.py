@@ -37,6 +37,7 @@ from xy_stage_bringup.batch import COLUMN, simulate_reference
 from xy_stage_bringup.presets import Preset, load_preset, write_parameter_file
 from xy_stage_bringup.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
                                    trace_from_bag)
+from xy_stage_sim.plant import exact_sensing
 
 
 REFERENCE_VELOCITY = {"x": 2, "y": 3}     # columns of the reference array
@@ -90,8 +91,8 @@ def setpoints_up_to(setpoints: RecordedSetpoints, last_tick: int) -> RecordedSet
 
 
 def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -> np.ndarray:
-    """The velocity the stage publishes: exact, or the encoder's backward difference."""
-    if plant.encoder_resolution > 0.0:
+    """The velocity the stage publishes: exact, or the reading's backward difference."""
+    if not exact_sensing(plant):
         meas = trace[:, COLUMN[f"meas_{axis}"]]
         return np.diff(meas, prepend=meas[0]) / sample_time
     return trace[:, COLUMN[f"v{axis}"]]

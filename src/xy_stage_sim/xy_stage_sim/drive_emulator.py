@@ -15,7 +15,7 @@ import numpy as np
 
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.parameters import AXES, axis_plant
-from xy_stage_sim.plant import I, X, encoder_position, initial_state, measure, step_two_axes
+from xy_stage_sim.plant import I, X, initial_sensor, initial_state, measure, step_two_axes
 
 
 class DriveEmulator:
@@ -28,8 +28,11 @@ class DriveEmulator:
         self.substeps = stage_values["substeps"]
         self.plants = {a: axis_plant(stage_values, a) for a in AXES}
         self.states = {a: initial_state(stage_values[f"{a}.initial_position"]) for a in AXES}
-        self.measured = {a: encoder_position(self.plants[a], self.states[a][X]) for a in AXES}
-        self.velocity = {a: 0.0 for a in AXES}
+        self.sensors = {a: initial_sensor() for a in AXES}
+        self.measured, self.velocity = {}, {}
+        for a in AXES:                          # the reading of tick 0
+            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
+                                                         self.sensors[a], 0, self.sample_time)
         self.drive_id = drive_id
         self.timeout_ns = int(command_timeout * 1e9)
         self.max_command_age = max_command_age     # ticks: an answer to an older state is late
@@ -137,7 +140,8 @@ class DriveEmulator:
         self.tick += 1
         for a in AXES:
             self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.measured[a], self.sample_time)
+                                                         self.sensors[a], self.tick,
+                                                         self.sample_time)
         violation = self.travel_violation()
         if violation:
             self.set_fault(proto.FaultCode.TRAVEL_LIMIT, violation)

@@ -6,7 +6,7 @@ entries appear once per joint, prefixed ``x.`` and ``y.``.
 """
 from __future__ import annotations
 
-from xy_stage_sim.plant import AxisPlant
+from xy_stage_sim.plant import MAX_MEASUREMENT_DELAY, AxisPlant
 
 AXES = ("x", "y")
 
@@ -15,6 +15,9 @@ STAGE_PARAMETERS = {
                         description="control sample time Ts: the command is held (ZOH) for Ts [s]"),
     "substeps": dict(default=10, range=(1, 1000),
                      description="RK4 sub-steps per sample (10 gives 10 kHz at Ts = 1 ms)"),
+    "noise_seed": dict(default=0, range=(0, 2**31 - 1),
+                       description="seed of the position noise: the noise of tick k on an "
+                                   "axis is a pure function of (seed, axis, k)"),
     # node behaviour (the drive contract): none of these change the physics
     "mode": dict(default="lockstep", choices=("lockstep", "realtime"),
                  description="lockstep: step when every axis answered the tick and publish "
@@ -64,7 +67,16 @@ AXIS_PARAMETERS = {
     "cross_coupling": dict(default=0.0, range=(-10.0, 10.0),
                            description="force from the other axis as a fraction of its Kt i_q*"),
     "encoder_resolution": dict(default=0.0, range=(0.0, 1.0),
-                               description="encoder step [m]; 0: exact position and velocity"),
+                               description="encoder step [m] (0: no quantisation); with no "
+                                           "step, noise or delay the stage reports the exact "
+                                           "position and velocity, otherwise the reading and "
+                                           "its backward difference"),
+    "position_noise": dict(default=0.0, range=(0.0, 1e-3),
+                           description="RMS of white noise added to the position before the "
+                                       "encoder quantises it [m] (seeded: noise_seed)"),
+    "measurement_delay": dict(default=0, range=(0, MAX_MEASUREMENT_DELAY),
+                              description="transport delay of the position reading [whole "
+                                          "samples]"),
     "current_loop": dict(default=False,
                          description="simulate the PMSM q-axis with a PI current loop (Eq. 3-6)"),
     "resistance": dict(default=1.2, range=(1e-6, 1e4), description="stator resistance R [Ohm]"),
@@ -99,6 +111,13 @@ def stage_parameter_schema() -> dict:
     return schema
 
 
+DERIVED_FIELDS = ("noise_seed", "noise_stream")   # AxisPlant fields that are not x.* / y.*
+
+
 def axis_plant(values: dict, axis: str) -> AxisPlant:
-    """Build the ``AxisPlant`` of ``axis`` from validated flat stage parameters."""
-    return AxisPlant(**{name: values[f"{axis}.{name}"] for name in AxisPlant._fields})
+    """Build the ``AxisPlant`` of ``axis`` from validated flat stage parameters: the
+    ``axis.*`` entries, the stage's ``noise_seed`` and the axis' index as noise stream."""
+    fields = {name: values[f"{axis}.{name}"] for name in AxisPlant._fields
+              if name not in DERIVED_FIELDS}
+    return AxisPlant(**fields, noise_seed=int(values["noise_seed"]),
+                     noise_stream=AXES.index(axis))

@@ -24,6 +24,19 @@ interpolated linearly) and sticks until |Kt i_q - F_L + F_ext| > F_S.
 
 State vector of one axis (float64[5]): position x [m], velocity v [m/s],
 current i_q [A], PI integral z [A s], stuck flag (1.0 stuck, 0.0 sliding).
+
+Sensing (``measure``, design.md §5.7 and docs/presets-sensing-draft.md): what the drive
+reports at sampling instant t_k, per axis::
+
+    r_k = Q(x(t_k) + sigma n_k)           raw reading: white noise, then the encoder
+    y_k = r_(k - d)   (r_0 while k < d)   a transport delay of d whole samples
+    v_k = (y_k - y_(k-1)) / Ts            no velocity sensor: the backward difference
+
+with Q the rounding to ``encoder_resolution`` (none when 0), sigma = ``position_noise``
+and n_k ~ N(0, 1) drawn by a counter-based generator keyed by (``noise_seed``, axis,
+k): the same reading for the same tick wherever the plant core runs (stage node, batch
+engine, drive emulator), with no generator state to keep in step. With no encoder, no
+noise and no delay the sensing is exact: y_k = x(t_k), v_k = x'(t_k).
 """
 from __future__ import annotations
 
@@ -35,6 +48,10 @@ from numba import njit
 
 X, V, I, Z, STUCK = 0, 1, 2, 3, 4
 STATE_SIZE = 5
+MAX_MEASUREMENT_DELAY = 32          # [samples]
+SENSOR_RING = MAX_MEASUREMENT_DELAY + 1
+SENSOR_SIZE = SENSOR_RING + 1       # ring of raw readings r_k, then the last reported y
+MASK32 = 0xFFFFFFFF
 
 
 class AxisPlant(NamedTuple):
@@ -55,7 +72,11 @@ class AxisPlant(NamedTuple):
     disturbance_amplitude: float  # sinusoidal extra load amplitude [N]
     disturbance_frequency: float  # [Hz]
     cross_coupling: float       # force from the other axis, as a fraction of its Kt i_q*
-    encoder_resolution: float   # [m]; 0: exact position and velocity
+    encoder_resolution: float   # [m]; 0: no quantisation
+    position_noise: float       # sigma of the white position noise [m] (0: none)
+    measurement_delay: int      # transport delay of the position reading [samples]
+    noise_seed: int             # seed of the noise (the stage's noise_seed)
+    noise_stream: int           # the axis' index (0 x, 1 y): a second key of the noise
     current_loop: bool          # True: PMSM q-axis with PI current loop; False: i_q = i_q*
     resistance: float           # R [Ohm]
     inductance: float           # L_q [H]
@@ -214,18 +235,88 @@ def initial_state(position: float = 0.0) -> np.ndarray:
     return state
 
 
-@njit(cache=True)
-def measure(p, state, previous_measured_position, sample_time):
-    """Encoder reading (position, velocity) at a sampling instant.
+def initial_sensor() -> np.ndarray:
+    """The sensor's memory (``measure``): past raw readings and the last reported position.
+    Start one per axis and run, and give it to ``measure`` once per tick, in tick order."""
+    return np.zeros(SENSOR_SIZE)
 
-    Exact position and velocity when ``encoder_resolution`` is 0 (the reference
-    preset). Otherwise the position is quantised and the velocity is its backward
-    difference over one sample, as a drive without a velocity sensor reports it.
+
+@njit(cache=True)
+def mix32(h):
+    """A bijective 32-bit integer hash on 0 <= h < 2^32 (Wellons' "triple32", one of the
+    least biased 32-bit mixers known).
+
+    Written with int64 arithmetic and explicit masks, so the compiled code (whose int64
+    products wrap) and the plain-Python original compute the same low 32 bits."""
+    h = h ^ (h >> 17)
+    h = (h * 0xED5AD4BB) & MASK32
+    h = h ^ (h >> 11)
+    h = (h * 0xAC4C1B51) & MASK32
+    h = h ^ (h >> 15)
+    h = (h * 0x31848BAB) & MASK32
+    return h ^ (h >> 14)
+
+
+@njit(cache=True)
+def counter_uniform(seed, stream, counter, lane):
+    """A uniform number in (0, 1), a pure function of (seed, stream, counter, lane), for
+    0 <= counter < 2^62 and lane 0 or 1; resolution 2^-32.
+
+    A key is hashed from (seed, stream, counter // 2^31); the low 31 bits of the counter
+    and the lane form a 32-bit word that two keyed rounds of ``mix32`` turn into the
+    output, so neighbouring counters and the two lanes give unrelated numbers."""
+    key = mix32((seed & MASK32) ^ 0x9E3779B9)
+    key = mix32(key ^ ((seed >> 32) & MASK32))
+    key = mix32(key ^ (stream & MASK32))
+    key = mix32(key ^ ((counter >> 31) & MASK32))
+    h = mix32((((counter & 0x7FFFFFFF) << 1) | (lane & 1)) ^ key)
+    h = mix32(h ^ key)
+    return (h + 0.5) / 4294967296.0
+
+
+@njit(cache=True)
+def counter_gaussian(seed, stream, counter):
+    """A standard normal number, a pure function of (seed, stream, counter): Box-Muller
+    on two counter-based uniforms (|n| <= 6.7 by the 2^-32 resolution)."""
+    u1 = counter_uniform(seed, stream, counter, 0)
+    u2 = counter_uniform(seed, stream, counter, 1)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True)
+def exact_sensing(p):
+    """True when the drive reports the exact position and velocity (no encoder step,
+    no noise, no delay)."""
+    return p.encoder_resolution == 0.0 and p.position_noise == 0.0 and p.measurement_delay == 0
+
+
+@njit(cache=True)
+def sensor_reading(p, position, tick):
+    """The raw reading r_k of tick k: position plus its noise, then quantised."""
+    if p.position_noise > 0.0:
+        position = position + p.position_noise * counter_gaussian(p.noise_seed, p.noise_stream,
+                                                                  tick)
+    return encoder_position(p, position)
+
+
+@njit(cache=True)
+def measure(p, state, sensor, tick, sample_time):
+    """The drive's reading (position [m], velocity [m/s]) at sampling instant t_k.
+
+    The sensing model of the module docstring. ``sensor`` (``initial_sensor``) keeps the
+    raw readings of the last ``MAX_MEASUREMENT_DELAY`` ticks and the last reported
+    position, and changes in place: call this once per tick, k = 0, 1, 2, ... Exact
+    position and velocity when ``exact_sensing(p)`` (the reference preset).
     """
-    if p.encoder_resolution > 0.0:
-        position = encoder_position(p, state[X])
-        return position, (position - previous_measured_position) / sample_time
-    return state[X], state[V]
+    if exact_sensing(p):
+        return state[X], state[V]
+    raw = sensor_reading(p, state[X], tick)
+    sensor[tick % SENSOR_RING] = raw
+    delay = min(max(p.measurement_delay, 0), MAX_MEASUREMENT_DELAY)
+    position = sensor[(tick - delay) % SENSOR_RING] if tick >= delay else sensor[0]
+    previous = sensor[SENSOR_RING] if tick > 0 else position
+    sensor[SENSOR_RING] = position
+    return position, (position - previous) / sample_time
 
 
 @njit(cache=True)

@@ -34,8 +34,7 @@ from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOIN
                                 STATE_QOS, declare_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim.parameters import AXES, axis_plant, stage_parameter_schema
-from xy_stage_sim.plant import (I, V, X, encoder_position, initial_state, measure,
-                                step_two_axes)
+from xy_stage_sim.plant import I, V, X, initial_sensor, initial_state, measure, step_two_axes
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
@@ -90,9 +89,12 @@ class StageNode(Node):
         # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
         step_two_axes(self.plants["x"], self.plants["y"], initial_state(0.0), initial_state(0.0),
                       0.0, 0.0, 0.0, self.sample_time, 1)
-        measure(self.plants["x"], initial_state(0.0), 0.0, self.sample_time)
-        self.measured = {a: encoder_position(self.plants[a], self.states[a][X]) for a in AXES}
-        self.velocity = {a: 0.0 for a in AXES}
+        measure(self.plants["x"], initial_state(0.0), initial_sensor(), 0, self.sample_time)
+        self.sensors = {a: initial_sensor() for a in AXES}
+        self.measured, self.velocity = {}, {}
+        for a in AXES:                          # the reading of tick 0
+            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
+                                                         self.sensors[a], 0, self.sample_time)
         self.applied = {a: 0.0 for a in AXES}
         self.tick = 0
         self.enabled = p["auto_enable"]
@@ -206,7 +208,8 @@ class StageNode(Node):
         self.tick += 1
         for a in AXES:
             self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.measured[a], self.sample_time)
+                                                         self.sensors[a], self.tick,
+                                                         self.sample_time)
         cause = self.limit_violation()
         if cause:
             self.set_fault(cause)
