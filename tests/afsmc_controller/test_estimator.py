@@ -131,7 +131,7 @@ def test_observer_rejects_encoder_noise_better_than_the_backward_difference():
     exact_difference = np.diff(clean[:, 0], prepend=0.0) / TS
     difference = noisy[settled, 3] - exact_difference[settled]   # backward difference
     observer = noisy[settled, 5] - clean[settled, 5]             # observer
-    rms = lambda e: np.sqrt(np.mean(e ** 2))   # noqa: E731
+    rms = lambda e: np.sqrt(np.mean(e ** 2))
     assert rms(difference) == pytest.approx(1e-7 * math.sqrt(2 / 12) / TS, rel=0.15)
     assert rms(observer) < rms(difference) / 5                   # measured: 1/7.9
     # and its sample-to-sample steps, what the TV of a command is made of: measured 1/13

@@ -57,6 +57,12 @@ def sensing_preset(tmp_path_factory):
     return write_sensing_preset(tmp_path_factory.mktemp("sensing"))
 
 
+@pytest.fixture(scope="session")
+def smooth_sensing_preset(tmp_path_factory):
+    """``sensing_preset`` without the encoder step: seeded noise, delay, the observer on."""
+    return write_sensing_preset(tmp_path_factory.mktemp("smooth"), encoder=False)
+
+
 @pytest.fixture
 def make_preset(tmp_path):
     """``make_preset(duration=..., ramp=..., name=...)``: a scaled reference preset file."""

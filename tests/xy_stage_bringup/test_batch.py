@@ -12,16 +12,13 @@ from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_bringup.batch import COLUMN, run_batch, run_case
 from xy_stage_bringup.presets import load_preset
 
-sys.path.insert(0, os.path.dirname(__file__))
-from conftest import write_sensing_preset  # noqa: E402
-
-@pytest.mark.parametrize("sensing", [False, True])
-def test_compiled_engine_equals_plain_python(sensing, short_preset, tmp_path):
+@pytest.mark.parametrize("which", ["short_preset", "smooth_sensing_preset"])
+def test_compiled_engine_equals_plain_python(which, request, tmp_path):
     # with sensing: seeded noise, a delay and the observer, but no encoder step: rounding
     # to a step is discontinuous, so the last-bit differences between compiled and plain
     # Python maths (exp, log) would flip a reading somewhere and the runs part ways; the
     # compiled sensor itself equals its plain-Python original (tests/xy_stage_sim)
-    preset_path = write_sensing_preset(tmp_path, encoder=False) if sensing else short_preset
+    preset_path = request.getfixturevalue(which)
     script = textwrap.dedent(f"""
         import json, sys
         from afsmc_controller.controller import CONTROLLER_NAMES

@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from afsmc_controller.controller import CONTROLLER_NAMES
 from stage_contract import topics
 from xy_stage_bringup.bag import read_messages, recorded_topics
 from xy_stage_bringup.batch import COLUMN, run_case
+from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 
@@ -31,14 +33,53 @@ def joint_positions(bag):
     return np.array([list(msg.position) for topic, _, msg in read_messages(bag, {topics.JOINT_STATES})])
 
 
+def commands(bag):
+    """The current commands of the bag, (ticks, 2): x, y."""
+    wanted = {topics.command_topic(a) for a in topics.AXES}
+    rows = {}
+    for topic, _, msg in read_messages(bag, wanted):
+        rows.setdefault(int(msg.tick), {})[topic.split("/")[1]] = msg.current
+    return np.array([[rows[k]["x"], rows[k]["y"]] for k in sorted(rows)])
+
+
 @pytest.fixture(scope="module")
 def lockstep_runs(short_preset, tmp_path_factory):
     base = tmp_path_factory.mktemp("runs")
     return {c: (graph_run(short_preset, base / c, controller=c), base / c)
-            for c in ("sgn", "sat", "afsmc")}
+            for c in CONTROLLER_NAMES}
 
 
-@pytest.mark.parametrize("controller", ["sgn", "sat", "afsmc"])
+@pytest.fixture(scope="module")
+def sensing_runs(sensing_preset, tmp_path_factory):
+    """Every law on a stage with 0.1 um encoders, seeded noise and a delay, on the observer."""
+    base = tmp_path_factory.mktemp("sensing_runs")
+    return {c: (graph_run(sensing_preset, base / c, controller=c, rerun=None), base / c)
+            for c in CONTROLLER_NAMES}
+
+
+@pytest.mark.parametrize("controller", CONTROLLER_NAMES)
+def test_graph_with_noise_and_observer_reproduces_the_batch_engine(sensing_runs, sensing_preset,
+                                                                   controller):
+    summary, out = sensing_runs[controller]
+    assert summary["outcome"] == "finished", summary
+    preset = load_preset(sensing_preset)
+    batch = run_case(preset, "star", controller)
+    expected = batch.trace[:, [COLUMN["meas_x"], COLUMN["meas_y"]]]
+    graph = joint_positions(out / "bag")
+    assert graph.shape == expected.shape
+    np.testing.assert_array_equal(graph, expected)           # the same noise, bit for bit
+    np.testing.assert_array_equal(commands(out / "bag"),
+                                  batch.trace[:, [COLUMN["u_x"], COLUMN["u_y"]]])
+    assert not np.array_equal(expected, batch.trace[:, [COLUMN["x"], COLUMN["y"]]])
+    # a recording sees the readings, not the true stage: its metrics are the batch trace's
+    # measured on the readings
+    measured = tracking_metrics(batch.trace[:, 1:3], expected, batch.trace[:, 9:11],
+                                preset.sample_time, preset.contour("star"))
+    for key in ("ATE_um", "TV_A_per_s", "contour_error_um"):
+        assert summary[key] == pytest.approx(measured[key], rel=1e-12)
+
+
+@pytest.mark.parametrize("controller", CONTROLLER_NAMES)
 def test_lockstep_graph_reproduces_the_batch_engine(lockstep_runs, short_preset, controller):
     summary, out = lockstep_runs[controller]
     assert summary["outcome"] == "finished", summary
@@ -56,7 +97,7 @@ def test_lockstep_bag_has_one_message_per_tick_per_topic(lockstep_runs):
     ticks = summary["ticks"] + 1
     counts = {}
     stamps = {}
-    for topic, timestamp, msg in read_messages(out / "bag"):
+    for topic, timestamp, _msg in read_messages(out / "bag"):
         counts[topic] = counts.get(topic, 0) + 1
         stamps.setdefault(topic, []).append(timestamp)
     for topic, _ in recorded_topics():

@@ -12,6 +12,7 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.report import (COLOURS, batch_runs, breakaway_forces, error_magnification,
                                      explain_failures, line_colours, write_report)
 from xy_stage_bringup.resim import resimulate
+from xy_stage_sim.parameters import DERIVED_FIELDS
 from xy_stage_sim.plant import STUCK, initial_state, stick_slip_substep
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -117,7 +118,9 @@ def test_every_plant_parameter_is_in_the_conditions(short_preset, tmp_path):
             in text)
     assert "| friction viscous K_v of Eq. 2 [N s/m] | `friction_viscous` | 1.5 | 2.5 |" in text
     for name in runs[0].preset.plant("x")._fields:        # every plant parameter has a row
-        assert f"| `{name}` |" in text
+        if name not in DERIVED_FIELDS:                     # the stage's seed, the axis' index
+            assert f"| `{name}` |" in text
+    assert "`noise_seed` = 0" in text
 
 
 def test_the_largest_error_is_drawn_at_4_to_10_percent_of_the_path():

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_bringup.batch import run_case
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.sweep import (SweepError, SweepSpec, add_sweep_parser, dask_executor,
@@ -69,7 +70,7 @@ def test_perturbed_plant_keeps_friction_ordered(preset):
 def test_sweep_case_equals_run_case_with_the_same_plants(preset, serial_rows):
     spec = SweepSpec(scenarios=6, seed=3)
     scenarios = sample_scenarios(spec)
-    assert len(serial_rows) == spec.runs == 18
+    assert len(serial_rows) == spec.runs == 6 * len(CONTROLLER_NAMES)
     assert [(r["scenario"], r["controller"]) for r in serial_rows] == [
         (i, c) for i in range(6) for c in spec.controllers]
     for row in serial_rows[::4]:

@@ -66,6 +66,30 @@ def test_tuned_constants_follow_their_derivation(tuned, axis):
     assert c.velocity_width == c.velocity_universe / 4
 
 
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_the_other_laws_follow_their_rules(tuned, axis):
+    c, plant = tuned.controller(axis), tuned.plant(axis)
+    phi = (c.disturbance_bound + c.eta) * c.sample_time
+    assert c.phi_boundary_layer == pytest.approx(phi, rel=1e-12) == c.psi_zero_width  # sat_phi
+    assert c.position_bandwidth == c.k1                                        # pid_ff
+    assert c.velocity_bandwidth == 4 * c.position_bandwidth
+    assert c.velocity_integral_corner == c.velocity_bandwidth / 4
+    unit = c.length_unit
+    assert c.model_gain == pytest.approx(plant.force_constant / plant.mass / unit, rel=1e-12)
+    assert c.model_damping == pytest.approx(plant.viscous / plant.mass, rel=1e-12)
+    assert tuned.nodes[f"/{axis}/controller"]["estimator"] == "difference"      # exact sensing
+
+
+def test_sat_with_afsmcs_boundary_layer_is_the_fair_sat(results):
+    """sat_phi (sat at Delta = Phi) chatters as little as AFSMC; AFSMC still tracks better
+    (its adaptive switch), so the gain over sat at the reference Delta is mostly smoothness."""
+    def mean(law, key):
+        return np.mean([results[(c, law)][key] for c in CONTOUR_NAMES])
+    assert mean("sat_phi", "TV_A_per_s") < 2 * mean("afsmc", "TV_A_per_s")
+    assert mean("sat_phi", "TV_A_per_s") < mean("sat", "TV_A_per_s") / 100
+    assert mean("afsmc", "ATE_um") < mean("sat_phi", "ATE_um") < mean("sat", "ATE_um")
+
+
 def test_afsmc_tracks_better_and_chatters_less_than_sgn_and_sat(results):
     def mean(law, key):
         return np.mean([results[(c, law)][key] for c in CONTOUR_NAMES])

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_bringup.presets import NODE_SCHEMAS
 from xy_stage_bringup.runs import Run
 from xy_stage_sim.plant import AxisPlant
@@ -35,9 +36,9 @@ from xy_stage_sim.plant import AxisPlant
 TABLE_KEYS = (("ATE_um", "ATE E_M [µm]"), ("TESD_um", "TESD E_STD [µm]"),
               ("contour_error_um", "contour error [µm]"), ("max_error_um", "max error [µm]"),
               ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* > 50 Hz [mA]"))
-COLOURS = {"sgn": "tab:red", "sat": "tab:orange", "afsmc": "tab:blue"}
-SPARE_COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
-                 "tab:gray")
+COLOURS = {"sgn": "tab:red", "sat": "tab:orange", "sat_phi": "tab:olive", "pid_ff": "tab:green",
+           "afsmc": "tab:blue"}
+SPARE_COLOURS = ("tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:gray")
 ERROR_SHARE = 0.1          # the XY figure magnifies the largest error to at most 10 % of the
                            # path's size (a round factor: it shows at 4-10 %)
 ZOOM_WINDOW = 0.1          # [s] of the current command shown in the zoomed panel
@@ -108,7 +109,8 @@ PARAMETER_LABELS = {
     "disturbance_amplitude": "sinusoidal load amplitude [N]",
     "disturbance_frequency": "sinusoidal load frequency [Hz]",
     "cross_coupling": "cross-coupling [fraction of the other Kt·i_q*]",
-    "encoder_resolution": "encoder step [m]", "current_loop": "current loop (Eq. 3-6)",
+    "encoder_resolution": "encoder step [m]", "position_noise": "position noise RMS [m]",
+    "measurement_delay": "measurement delay [samples]", "current_loop": "current loop (Eq. 3-6)",
     "resistance": "resistance R [Ω]", "inductance": "inductance L_q [H]",
     "back_emf": "back-emf K_e [V s/m]", "current_bandwidth": "current-loop bandwidth [Hz]",
     "voltage_limit": "voltage limit ±V_q [V]", "initial_position": "initial position [m]",
@@ -158,7 +160,8 @@ def conditions(runs: list[Run]) -> str:
         stage = preset.nodes["/stage"]
         out += [f"### Preset `{name}` ({path})", "",
                 f"- Sampling: Ts = {preset.sample_time * 1e3:g} ms (zero-order hold), plant "
-                f"RK4 with {preset.substeps} sub-steps per sample.",
+                f"RK4 with {preset.substeps} sub-steps per sample; position noise seed "
+                f"`noise_seed` = {stage['noise_seed']}.",
                 ""]
         out += plant_rows(stage)
         contour_rows = []
@@ -185,7 +188,7 @@ def conditions(runs: list[Run]) -> str:
                        f"{p.psi_slope:.4g}, {p.psi_breakpoint:g}, {p.psi_zero_width:.4g} | "
                        f"{p.position_universe:.3g}, {p.velocity_universe:.3g} |")
         units = {preset.controller("x", r.controller).length_unit for r in mine
-                 if r.controller in ("sgn", "sat", "afsmc")}
+                 if r.controller in CONTROLLER_NAMES}
         if units:
             out.append(f"\nController units: length in {' / '.join(f'{u:g}' for u in sorted(units))}"
                        " m (k1 in 1/s, η and D per s², Δ and the ψ breakpoint per s).")
@@ -471,7 +474,6 @@ def unused_preset_note(given: str | None, fallback, runs: list[Run]) -> str | No
 def cmd_report(args) -> int:
     from tqdm import tqdm
 
-    from afsmc_controller.controller import CONTROLLER_NAMES
     from contour_planner.contours import CONTOUR_NAMES
     from xy_stage_bringup.bag import BagError
     from xy_stage_bringup.presets import load_preset
