@@ -3,7 +3,9 @@
     .venv/bin/python bench/bench_core.py [--repeats 5]
 
 Measures, side by side in one run (the machine is shared; compare ratios):
-  1. the 12-case reference batch (4 contours x 3 controllers, 10 s each), compiled loop;
+  1. the 20-case batch (4 contours x 5 laws: the 12 cases of sgn, sat, afsmc plus the 8 of
+     sat_phi and pid_ff, 10 s each), compiled loop: the reference preset (exact sensing)
+     and the realistic one (encoder, seeded noise, observer on for every law);
   2. one axis-step (encoder read + controller + plant with 10 RK4 sub-steps), single lane,
      called from Python the way a ROS node calls it;
   3. the same axis-step inside the compiled batch loop.
@@ -47,24 +49,28 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--steps", type=int, default=10000)
     args = parser.parse_args()
-    preset = load_preset("reference")
+    preset, realistic = load_preset("reference"), load_preset("realistic")
 
     t0 = time.perf_counter()
     run_batch(preset, contours=("star",), controllers=("afsmc",))
+    run_batch(realistic, contours=("star",), controllers=("afsmc",))
     single_lane_axis_step(preset, 10)
     first = time.perf_counter() - t0
 
-    batch_times, lane_times = [], []
-    for _ in range(args.repeats):            # interleaved, so both see the same load
+    batch_times, realistic_times, lane_times = [], [], []
+    for _ in range(args.repeats):            # interleaved, so all see the same load
         results, seconds = run_batch(preset)
         batch_times.append(seconds)
+        realistic_times.append(run_batch(realistic)[1])
         lane_times.append(single_lane_axis_step(preset, args.steps))
     axis_steps = sum(r.trace.shape[0] - 1 for r in results) * 2
     batch_median = statistics.median(batch_times)
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
     print(f"first call (compile or load cache): {first:.2f} s")
-    print(f"12-case reference batch: median {batch_median:.3f} s, min {min(batch_times):.3f} s "
-          f"over {args.repeats} runs (target < 2 s)")
+    print(f"{len(results)}-case reference batch: median {batch_median:.3f} s, "
+          f"min {min(batch_times):.3f} s over {args.repeats} runs (target < 2 s)")
+    print(f"{len(results)}-case realistic batch: median {statistics.median(realistic_times):.3f} s, "
+          f"min {min(realistic_times):.3f} s over {args.repeats} runs (target < 2 s)")
     print(f"axis-step inside the compiled loop: {batch_median / axis_steps * 1e6:.2f} us "
           f"(incl. reference sampling and metrics)")
     lane = statistics.median(lane_times)

@@ -192,6 +192,20 @@ def conditions(runs: list[Run]) -> str:
         if units:
             out.append(f"\nController units: length in {' / '.join(f'{u:g}' for u in sorted(units))}"
                        " m (k1 in 1/s, η and D per s², Δ and the ψ breakpoint per s).")
+        for law, run in {r.controller: r for r in mine}.items():
+            try:
+                p = run.preset.controller("x", law)
+            except Exception:
+                continue
+            extra = {"sat_phi": f"Φ = {p.phi_boundary_layer:.4g}",
+                     "pid_ff": f"ω_p, ω_v, ω_i = {p.position_bandwidth:g}, "
+                               f"{p.velocity_bandwidth:g}, {p.velocity_integral_corner:g} rad/s"}
+            estimator = ("observer" if p.estimator else "difference (the drive's reading)")
+            if p.estimator:
+                estimator += (f", ω_o = {p.observer_bandwidth:g} rad/s, Kt/M = {p.model_gain:.4g}, "
+                              f"B/M = {p.model_damping:.4g} 1/s, delay {p.observer_delay}")
+            out.append(f"\n- {law} (x axis): estimator {estimator}"
+                       + (f"; {extra[law]}" if law in extra else "") + ".")
         out.append("")
     return "\n".join(out)
 
