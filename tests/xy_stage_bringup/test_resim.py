@@ -40,7 +40,7 @@ def test_same_controller_and_preset_reproduces_the_recorded_run(lockstep_run, tm
     assert stamps(new) == stamps(old)
 
 
-@pytest.mark.parametrize("controller", ["afsmc", "sgn"])
+@pytest.mark.parametrize("controller", ["afsmc", "sgn", "sat_phi", "pid_ff"])
 def test_another_controller_gives_the_batch_case(lockstep_run, short_preset, tmp_path, controller):
     summary = resimulate(lockstep_run, controller=controller, out=tmp_path / controller,
                          rerun=False)
@@ -51,6 +51,20 @@ def test_another_controller_gives_the_batch_case(lockstep_run, short_preset, tmp
     assert run.kind == "resim" and run.metrics["ATE_um"] == batch.metrics["ATE_um"]
     with Reader(tmp_path / controller / "bag") as reader:   # rosbags reads it on its own
         assert reader.message_count > 0
+
+
+def test_resim_on_a_sensing_preset_publishes_the_readings(lockstep_run, tmp_path):
+    from stage_contract import topics
+    summary = resimulate(lockstep_run, preset="realistic", controller="pid_ff",
+                         out=tmp_path / "realistic", rerun=False)
+    assert summary["controller"] == "pid_ff" and np.isfinite(summary["ATE_um"])
+    states = [m for _, _, m in read_messages(tmp_path / "realistic" / "bag", {topics.JOINT_STATES})]
+    position = np.array([list(m.position) for m in states])
+    velocity = np.array([list(m.velocity) for m in states])
+    np.testing.assert_allclose(position / 1e-7, np.round(position / 1e-7), atol=1e-6)   # encoder
+    # as the stage publishes it: the backward difference of the reading
+    np.testing.assert_allclose(velocity[1:], np.diff(position, axis=0) / 1e-3, rtol=1e-9,
+                               atol=1e-12)
 
 
 def test_another_preset_keeps_the_recorded_path(lockstep_run, tmp_path):
