@@ -53,7 +53,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from stage_contract.kernels import njit
 
 from afsmc_controller.estimator import estimate, record_input
 from afsmc_controller.fuzzy import PSI_COUNT, RULE_COUNT, fuzzy_basis, switching_basis

@@ -51,7 +51,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from stage_contract.kernels import njit
 
 DIFFERENCE, OBSERVER = 0, 1
 ESTIMATOR_NAMES = ("difference", "observer")

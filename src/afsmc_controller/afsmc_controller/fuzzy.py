@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from stage_contract.kernels import njit
 
 MEMBERSHIP_COUNT = 5           # NM, NS, ZO, PS, PM per input (Eq. 39)
 RULE_COUNT = MEMBERSHIP_COUNT * MEMBERSHIP_COUNT

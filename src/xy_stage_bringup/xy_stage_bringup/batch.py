@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from stage_contract.kernels import njit
 
 from afsmc_controller.controller import (CONTROLLER_NAMES, controller_step,
                                          initial_adaptive_state)

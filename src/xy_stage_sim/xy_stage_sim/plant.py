@@ -44,7 +44,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from stage_contract.kernels import njit
 
 X, V, I, Z, STUCK = 0, 1, 2, 3, 4
 STATE_SIZE = 5
