@@ -127,10 +127,9 @@ def cmd_replay(args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    import os
     import signal
 
-    from xy_stage_bringup.ros_env import isolate
+    from xy_stage_bringup.ros_env import isolate, requested_domain
     try:
         rate = 0.0 if args.fast else check_rate(1.0 if args.rate is None else args.rate)
         selected = None
@@ -142,10 +141,9 @@ def cmd_replay(args) -> int:
     except ValueError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
-    # the domain the user's ROS tools listen on: --domain-id, else ROS_DOMAIN_ID, else a free one
-    domain = args.domain_id
-    if domain is None and os.environ.get("ROS_DOMAIN_ID", "").strip().isdigit():
-        domain = int(os.environ["ROS_DOMAIN_ID"])
+    # the domain the user's ROS tools listen on: --domain-id, else ROS_DOMAIN_ID, else a free
+    # one (an id Fast DDS cannot use, from either, is refused: DomainError, exit 2)
+    domain, _ = requested_domain(args.domain_id)
     domain = isolate(domain, args.discovery_range)
     print(f"replaying {args.bag} on ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}",
           flush=True)
