@@ -1,5 +1,6 @@
 """The xystage command line: batch table, JSON schema, and clear errors."""
 import json
+from pathlib import Path
 
 import pytest
 
@@ -58,6 +59,215 @@ def test_run_rejects_bad_input_before_starting_ros(tmp_path, capsys):
         main(["run", "--contour", "hexagon"])
     existing = tmp_path / "taken"
     existing.mkdir()
-    assert main(["run", "--out", str(existing), "--rerun", "none"]) == 2
+    assert exit_code(["run", "--out", str(existing), "--rerun", "none"]) == 2
     assert "exists already" in capsys.readouterr().err
     assert list(existing.iterdir()) == []
+
+
+def exit_code(argv) -> int:
+    """main()'s exit code, whether it returns it or argparse exits."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.fixture
+def no_ros(monkeypatch):
+    """Fail the test if a run would start: bad input must be refused before that."""
+    from xy_stage_bringup import graph
+
+    def refuse(opts):
+        raise AssertionError(f"the run started: {opts}")
+    monkeypatch.setattr(graph, "run_graph", refuse)
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--timeout", "-1"], "--timeout: -1 must be a finite number of seconds > 0"),
+    (["--timeout", "0"], "--timeout: 0 must be a finite number of seconds > 0"),
+    (["--timeout", "nan"], "--timeout: nan must be a finite"),
+    (["--timeout", "inf"], "--timeout: inf must be a finite"),
+    (["--timeout", "soon"], "--timeout: 'soon' is not a number of seconds"),
+    (["--drive-timeout", "0"], "--drive-timeout: 0 must be a finite"),
+    (["--drive-timeout", "nan"], "--drive-timeout: nan must be a finite"),
+    (["--drive-timeout", "20"], "outside the bridge's 0.001..10 s"),
+    (["--rerun", "/dev/null/x"], "'/dev/null/x': give file, none, spawn, or a viewer URL"),
+    (["--rerun", "http://127.0.0.1:9876/proxy"], "give file, none, spawn"),
+    (["--rerun", "rerun+http://127.0.0.1:9876"], "give file, none, spawn"),
+    (["--rerun", "rerun+http://:9876/proxy"], "give file, none, spawn"),
+    (["--rerun", "rerun+http://127.0.0.1:99999/proxy"], "give file, none, spawn"),
+    (["--drive", "tcp://127.0.0.1:5"], "drive address must look like udp://HOST:PORT"),
+    (["--drive", "udp://127.0.0.1:0"], "bad port in drive address"),
+    (["--drive-id", ""], "give the drive's name"),
+    (["--domain-id", "-1"], "--domain-id: -1 is outside 0..232"),
+    (["--domain-id", "233"], "--domain-id: 233 is outside 0..232"),
+    (["--domain-id", "300"], "--domain-id: 300 is outside 0..232"),
+    (["--domain-id", "seven"], "--domain-id: 'seven' is not a whole number"),
+    (["--discovery-range", "MOON"], "--discovery-range: invalid choice"),
+    (["--mode", "fast"], "--mode: invalid choice"),
+])
+def test_run_refuses_a_bad_option_before_anything_starts(tmp_path, capsys, no_ros, options,
+                                                         message):
+    out = tmp_path / "run"
+    assert exit_code(["run", "--out", str(out), *options]) == 2
+    err = capsys.readouterr().err
+    assert f"xystage run: error: argument {message}" in err or message in err, err
+    assert err.strip().splitlines()[-1].startswith("xystage run: error:")
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []                 # nothing written
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--drive-id", "lab-x"], "--drive-id only apply to a networked drive"),
+    (["--drive-timeout", "0.5"], "--drive-timeout only apply to a networked drive"),
+    (["--drive", "udp://127.0.0.1:47800", "--drive-id", "x"], "use --mode realtime"),
+    (["--drive", "udp://127.0.0.1:47800", "--mode", "realtime"], "needs --drive-id"),
+])
+def test_run_refuses_options_that_do_not_go_together(tmp_path, capsys, no_ros, options,
+                                                     message):
+    assert exit_code(["run", "--out", str(tmp_path / "run"), *options]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [err.strip().splitlines()[0]]       # one line
+    assert err.startswith("xystage run: error:") and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_out_must_be_a_new_folder_in_a_writable_place(tmp_path, capsys, no_ros,
+                                                         monkeypatch):
+    a_file = tmp_path / "file"
+    a_file.write_text("")
+    assert exit_code(["run", "--out", str(a_file / "run")]) == 2
+    assert f"{a_file} is not a folder" in capsys.readouterr().err
+    import os
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == tmp_path
+                        else real_access(p, mode))      # root may write anywhere: pretend
+    assert exit_code(["run", "--out", str(tmp_path / "deeper" / "run")]) == 2
+    assert f"{tmp_path} is not writable" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.parametrize("text", ["file", "none", "spawn", "rerun+http://127.0.0.1:9876/proxy",
+                                  "rerun://localhost:9876/proxy", "rerun+https://viewer/proxy"])
+def test_run_accepts_every_rerun_target_rerun_accepts(text):
+    from xy_stage_bringup.cli import _rerun_target
+    assert _rerun_target(text) == text
+
+
+@pytest.mark.parametrize("value", ["-1", "233", "abc", " 300 "])
+def test_run_refuses_a_bad_ros_domain_id_of_the_environment(tmp_path, capsys, no_ros,
+                                                            monkeypatch, value):
+    monkeypatch.setenv("ROS_DOMAIN_ID", value)
+    assert exit_code(["run", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("xystage run: error: ROS_DOMAIN_ID in the environment: ")
+    assert len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture
+def fake_run(monkeypatch):
+    """run_graph replaced: records what the run would see, returns ``summary`` (a dict the
+    test may change) as its summary."""
+    import os
+
+    from xy_stage_bringup import graph
+    seen = {}
+    summary = {"outcome": "finished", "reason": "", "bag": "b", "signal": None}
+
+    def run(opts):
+        seen.update(opts=opts, ROS_DOMAIN_ID=os.environ["ROS_DOMAIN_ID"],
+                    range=os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+        return dict(summary)
+    monkeypatch.setattr(graph, "run_graph", run)
+    # isolate() sets these for the process: restore them after the test
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return seen, summary
+
+
+def test_run_uses_ros_domain_id_of_the_environment(tmp_path, capsys, fake_run, monkeypatch):
+    seen, _ = fake_run
+    monkeypatch.setenv("ROS_DOMAIN_ID", "17")
+    assert main(["run", "--out", str(tmp_path / "a")]) == 0
+    assert seen["ROS_DOMAIN_ID"] == "17"
+    assert "ROS_DOMAIN_ID=17 (ROS_DOMAIN_ID of the environment)" in capsys.readouterr().err
+    assert main(["run", "--out", str(tmp_path / "b"), "--domain-id", "18"]) == 0
+    assert seen["ROS_DOMAIN_ID"] == "18"                 # --domain-id wins
+    assert "ROS_DOMAIN_ID=18 (--domain-id)" in capsys.readouterr().err
+    monkeypatch.setenv("ROS_DOMAIN_ID", "")              # empty is unset, as rcl reads it
+    assert main(["run", "--out", str(tmp_path / "c")]) == 0
+    assert "(a free one on this host)" in capsys.readouterr().err
+    assert 100 <= int(seen["ROS_DOMAIN_ID"]) <= 230
+
+
+def test_a_wider_discovery_range_warns(tmp_path, capsys, fake_run):
+    seen, _ = fake_run
+    assert main(["run", "--out", str(tmp_path / "a"), "--discovery-range", "SUBNET"]) == 0
+    err = capsys.readouterr().err
+    assert "xystage run: warning: --discovery-range SUBNET: discovery goes beyond this " \
+           "machine" in err
+    assert seen["range"] == "SUBNET"          # what the run (and its summary.json) records
+    assert main(["run", "--out", str(tmp_path / "b")]) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("outcome, signal_name, code", [
+    ("finished", None, 0), ("faulted", None, 1), ("disabled", None, 1), ("failed", None, 1),
+    ("timed_out", None, 1), ("node_died", None, 1), ("interrupted", "SIGINT", 130),
+    ("finished", "SIGTERM", 130),           # a signal after the last tick: summary written
+])
+def test_run_exit_code_follows_the_outcome(tmp_path, capsys, fake_run, outcome, signal_name,
+                                           code):
+    _, summary = fake_run
+    summary.update(outcome=outcome, signal=signal_name,
+                   reason="" if outcome == "finished" else "why")
+    assert main(["run", "--out", str(tmp_path / "a")]) == code
+    out = capsys.readouterr().out
+    assert out.startswith(f"outcome: {outcome}")
+
+
+def test_a_faulted_run_never_reads_as_finished():
+    from xy_stage_bringup.cli import format_summary
+    text = format_summary({"outcome": "faulted", "reason": "stage fault at tick 3: following "
+                           "error on axis x", "fault": "following error on axis x",
+                           "fault_tick": 3, "bag": "b"})
+    assert text.splitlines()[0] == ("outcome: faulted (stage fault at tick 3: following "
+                                    "error on axis x)")
+    assert "finished" not in text
+    disabled = format_summary({"outcome": "disabled", "reason": "the stage was switched off "
+                               "from outside at tick 120 (t = 0.120 s)", "fault": "",
+                               "disabled_at_tick": 120, "bag": "b"})
+    assert disabled.splitlines()[0].startswith("outcome: disabled (the stage was switched off")
+
+
+def test_run_refused_on_a_domain_another_run_holds(tmp_path, capsys, monkeypatch):
+    import os
+
+    from xy_stage_bringup.ros_env import DomainInUse
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    held = DomainInUse(int(os.environ["ROS_DOMAIN_ID"]))
+    assert held.held
+    try:
+        assert main(["run", "--out", str(tmp_path / "run"), "--rerun", "none"]) == 2
+    finally:
+        held.release()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"xystage: error: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
+                              "is in use by another xystage run on this host")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", [["replay", "some.bag"], ["conformance"]])
+@pytest.mark.parametrize("value", ["-1", "233"])
+def test_every_domain_id_option_is_checked(capsys, command, value):
+    assert exit_code([*command, "--domain-id", value]) == 2
+    assert f"argument --domain-id: {value} is outside 0..232" in capsys.readouterr().err
+
+
+def test_replay_refuses_a_bad_ros_domain_id_of_the_environment(capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "300")
+    assert exit_code(["replay", "some.bag"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "xystage: error: ROS_DOMAIN_ID in the environment: 300 is outside 0..232: Fast DDS "
+        "derives its ports from it (7400 + 250 x id must stay below 65536) and rcl reads a "
+        "negative id as domain 0")

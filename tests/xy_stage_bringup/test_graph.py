@@ -1,4 +1,5 @@
 """The ROS 2 graph, started for real (DDS on loopback, a domain of this test session)."""
+import errno
 import json
 import os
 import signal
@@ -85,7 +86,14 @@ def test_run_folder_and_summary(lockstep_runs):
                 "rtf", "bag"):
         assert key in summary
     assert summary["mode"] == "lockstep" and summary["ticks"] == 300
+    assert summary["outcome"] == "finished" and summary["reason"] == ""
+    assert summary["fault"] == "" and summary["disabled_at_tick"] is None
+    assert summary["ROS_DOMAIN_ID"] == os.environ["ROS_DOMAIN_ID"]
+    assert summary["discovery_range"] == "LOCALHOST"
+    assert summary["rrd"] == str(out / "recording.rrd") and "rrd_skipped" not in summary
     assert (out / "params.yaml").is_file() and (out / "recording.rrd").stat().st_size > 0
+    assert sorted(p.name for p in out.iterdir()) == ["bag", "params.yaml", "recording.rrd",
+                                                     "summary.json"]   # no temporary left
 
 
 def test_rerun_recording_holds_every_tick(lockstep_runs):
@@ -155,9 +163,10 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
     time.sleep(1.5)
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
-    assert process.returncode == 1, stderr
+    assert process.returncode == 130, stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "interrupted by SIGINT"
+    assert summary["outcome"] == "interrupted" and summary["signal"] == "SIGINT"
+    assert summary["reason"].startswith("SIGINT at tick ")
     states = joint_positions(out / "bag")
     assert 100 < len(states) < 10001
     assert summary["ticks"] > 0
@@ -171,8 +180,9 @@ def test_missing_node_is_reported(short_preset, tmp_path, monkeypatch):
     monkeypatch.setattr(graph, "NODE_MODULES", modules)
     monkeypatch.setattr(graph, "CONNECT_TIMEOUT", 4.0)
     summary = graph_run(short_preset, tmp_path / "missing", processes=True, rerun=None)
-    assert summary["outcome"].startswith("failed: the graph did not connect")
-    assert "/y/command" in summary["outcome"]
+    assert summary["outcome"] == "failed"
+    assert summary["reason"].startswith("the graph did not connect")
+    assert "/y/command" in summary["reason"]
 
 
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
@@ -200,7 +210,8 @@ def test_killed_node_is_reported_and_the_bag_stays_readable(tmp_path):
     stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 1
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"].startswith("node died: /y/controller exited with code -9")
+    assert summary["outcome"] == "node_died"
+    assert summary["reason"].startswith("/y/controller exited with code -9")
     assert len(joint_positions(out / "bag")) > 100
 
 
@@ -213,7 +224,332 @@ def test_lockstep_fault_ends_the_run_with_the_reason(short_preset, tmp_path):
     start = time.monotonic()
     summary = graph_run(preset, tmp_path / "fault", rerun=None, progress=True, timeout=120)
     # the stage faults at once (zero current) and the run goes on to its end, reporting it
+    assert summary["outcome"] == "faulted", summary
     assert summary["fault"].startswith("following error on axis x"), summary
+    assert 0 <= summary["fault_tick"] <= 2                   # as soon as it could move
+    assert summary["reason"] == f"stage fault at tick {summary['fault_tick']}: {summary['fault']}"
     assert time.monotonic() - start < 60                # ended, not timed out
     positions = joint_positions(tmp_path / "fault" / "bag")
     assert len(positions) == 301 and np.all(positions == positions[0])   # it never moved
+
+
+# ---------------------------------------------------------------- a domain of its own
+
+INTRUDER = """
+import sys, time, rclpy
+from sensor_msgs.msg import JointState
+name, wait_for_graph = sys.argv[1], sys.argv[2] == "later"
+rclpy.init()
+node = rclpy.create_node(name)
+if wait_for_graph:          # publish only once the run's graph is there
+    while not node.get_publishers_info_by_topic("/clock"):
+        time.sleep(0.01)
+publisher = node.create_publisher(JointState, "/joint_states", 10)
+print("publishing", flush=True)
+while True:
+    publisher.publish(JointState(name=["x", "y"], position=[0.0, 0.0]))
+    time.sleep(0.01)
+"""
+
+
+def start_intruder(name: str, when: str = "now"):
+    process = subprocess.Popen([sys.executable, "-c", INTRUDER, name, when],
+                               stdout=subprocess.PIPE, text=True)
+    return process
+
+
+def stop(process):
+    process.kill()
+    process.wait(timeout=10)
+
+
+def test_busy_domain_is_refused_before_anything_starts(short_preset, tmp_path):
+    from xy_stage_bringup.graph import DomainBusy
+    intruder = start_intruder("stage")             # one of our names, on one of our topics
+    try:
+        assert intruder.stdout.readline().strip() == "publishing"
+        # the window is the product's 1 s; here 10 s, so that the test does not depend on
+        # when Fast DDS happens to announce the other side (see BUSY_CHECK_WINDOW)
+        with pytest.raises(DomainBusy) as info:
+            graph_run(short_preset, tmp_path / "busy", busy_check_window=10.0)
+    finally:
+        stop(intruder)
+    text = str(info.value)
+    assert text.startswith(f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} is in use: ")
+    assert "/joint_states (published by " in text and "\n" not in text
+    assert not (tmp_path / "busy").exists()          # refused: nothing of the run is left
+
+
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
+def test_a_publisher_that_joins_during_the_run_fails_it(make_preset, tmp_path):
+    intruder = start_intruder("intruder", "later")
+    try:
+        summary = graph_run(make_preset(duration=4.0, name="four_seconds"), tmp_path / "run",
+                            rerun=None)
+    finally:
+        stop(intruder)
+    assert summary["outcome"] == "failed", summary
+    assert "publishers this run did not start: /joint_states from /intruder" in summary["reason"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["outcome"] == "failed"
+
+
+def process_state(pid: int) -> str | None:
+    """The /proc state letter of ``pid`` (R, S, Z, ...), None if there is no such process."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return None
+
+
+def children_of(pid: int) -> list[int]:
+    found = []
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            fields = dict(line.split(":\t", 1) for line in status.read_text().splitlines()
+                          if ":\t" in line)
+        except OSError:
+            continue
+        if fields.get("PPid", "").strip() == str(pid):
+            found.append(int(status.parent.name))
+    return found
+
+
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
+def test_kill_9_of_a_processes_run_ends_its_nodes(tmp_path):
+    out = tmp_path / "killed"
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "run",
+                                "--contour", "window", "--processes", "--out", str(out),
+                                "--rerun", "none"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    nodes, alive = [], []
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            time.sleep(0.2)
+            nodes = children_of(process.pid)
+            bags = list(out.glob("bag/*.mcap"))
+            if len(nodes) == 4 and bags and bags[0].stat().st_size > 100_000:
+                break                                     # the four nodes run the contour
+        assert len(nodes) == 4, nodes
+        process.kill()
+        process.wait(timeout=10)
+        gone_by = time.monotonic() + 5.0
+        while time.monotonic() < gone_by and any(process_state(p) not in (None, "Z")
+                                                 for p in nodes):
+            time.sleep(0.05)
+        alive = [p for p in nodes if process_state(p) not in (None, "Z")]
+    finally:
+        if process.poll() is None:
+            process.kill()
+        for p in nodes:                              # never leave one running
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert alive == [], f"node processes outlived the run: {alive}"
+
+
+# An operator switching the stage off once it has passed tick N. It watches /diagnostics,
+# not /joint_states: a subscriber to the state would count as one of the subscribers the
+# stage waits for before it starts, and could start it before a controller listens.
+DISABLER = """
+import sys, rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from std_srvs.srv import SetBool
+after = int(sys.argv[1])
+rclpy.init()
+node = rclpy.create_node("operator")
+client = node.create_client(SetBool, "/stage/enable")
+ticks = [0]
+def on_diagnostics(msg):
+    for status in msg.status:
+        values = {kv.key: kv.value for kv in status.values}
+        if status.hardware_id == "xy_stage_sim" and values.get("enabled") == "True":
+            ticks[0] = max(ticks[0], int(values["tick"]))
+node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 100)
+while not client.wait_for_service(timeout_sec=0.1):
+    pass
+while ticks[0] < after:
+    rclpy.spin_once(node, timeout_sec=0.05)
+future = client.call_async(SetBool.Request(data=False))
+rclpy.spin_until_future_complete(node, future, timeout_sec=10)
+print("switched off:", future.result().message, flush=True)
+"""
+
+
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
+@pytest.mark.parametrize("processes", [False, True])
+def test_a_stage_switched_off_from_outside_is_the_outcome(make_preset, tmp_path, processes):
+    from xy_stage_bringup.cli import format_summary
+    operator = subprocess.Popen([sys.executable, "-c", DISABLER, "200"],
+                                stdout=subprocess.PIPE, text=True)
+    try:
+        summary = graph_run(make_preset(duration=3.0, name="three_seconds"), tmp_path / "run",
+                            rerun=None, processes=processes)
+        said = operator.communicate(timeout=30)[0]
+    finally:
+        if operator.poll() is None:
+            operator.kill()
+    assert "switched off: disabled: zero current" in said
+    assert summary["outcome"] == "disabled", summary
+    tick = summary["disabled_at_tick"]
+    assert 200 <= tick < 3000                   # after the operator saw tick 200, before the end
+    assert summary["disabled_at_s"] == pytest.approx(tick * 0.001)
+    assert f"switched off from outside at tick {tick} (t = {tick * 0.001:.3f} s)" \
+        in summary["reason"]
+    assert format_summary(summary).startswith("outcome: disabled (")
+
+
+# ---------------------------------------------------------------- whatever happens at the end
+
+def test_sigint_while_the_rrd_is_written_keeps_the_summary(short_preset, tmp_path, monkeypatch):
+    from xy_stage_bringup import rerun_sink
+    original = rerun_sink.rrd_from_bag
+
+    def interrupted_while_writing(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)          # Ctrl-C just as the .rrd is begun
+        return original(*args, **kwargs)
+    monkeypatch.setattr(rerun_sink, "rrd_from_bag", interrupted_while_writing)
+    out = tmp_path / "run"
+    summary = graph_run(short_preset, out)
+    assert summary["outcome"] == "finished" and summary["ticks"] == 300
+    assert summary["signal"] == "SIGINT"
+    assert summary["rrd"] is None and summary["rrd_skipped"] == "interrupted by SIGINT"
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert sorted(p.name for p in out.iterdir()) == ["bag", "params.yaml", "summary.json"]
+
+
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
+@pytest.mark.parametrize("delay", [0.05, 0.3])
+def test_sigint_after_the_last_tick_still_writes_the_summary(short_preset, tmp_path, delay):
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "run",
+                                "--preset", str(short_preset), "--out", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in process.stderr:
+        if "finished after 300 ticks" in line:
+            time.sleep(delay)
+            process.send_signal(signal.SIGINT)
+            break
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode in (0, 130), stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "finished" and summary["ticks"] == 300
+    if process.returncode == 130:
+        assert summary["signal"] == "SIGINT"
+        assert "xystage: interrupted by SIGINT: summary.json and the bag are written" in stderr
+    if summary["rrd"] is None:
+        assert summary["rrd_skipped"] == "interrupted by SIGINT"
+        assert not (out / "recording.rrd").exists()
+    else:
+        assert (out / "recording.rrd").stat().st_size > 0
+    assert not list(out.glob(".*"))                  # no temporary file left
+
+
+# ---------------------------------------------------------------- a full disk
+
+def no_space(path=None):
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), None if path is None else str(path))
+
+
+def test_no_space_for_params_leaves_nothing(short_preset, tmp_path, monkeypatch, capsys):
+    from xy_stage_bringup import graph
+    from xy_stage_bringup.cli import main
+
+    def full(path, nodes):
+        Path(path).write_text("# resolved par")      # a part was written, then the disk was full
+        raise no_space(path)
+    monkeypatch.setattr(graph, "write_parameter_file", full)
+    out = tmp_path / "deep" / "run"
+    assert main(["run", "--preset", str(short_preset), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"xystage: error: {out / 'params.yaml'}: no space left on device"
+    assert list(tmp_path.iterdir()) == []            # not even the folder it made
+
+
+def test_no_space_for_the_bag_fails_the_run_in_one_line(short_preset, tmp_path, monkeypatch,
+                                                       capfd):
+    # capfd, not capsys: the EventsExecutor enables faulthandler on the real stderr
+    from rosbags.rosbag2 import Writer
+
+    from xy_stage_bringup.cli import main
+    original, written = Writer.write, []
+
+    def fills_up(self, *args):
+        written.append(1)
+        if len(written) > 500:                       # part way through the contour
+            raise no_space()
+        return original(self, *args)
+    monkeypatch.setattr(Writer, "write", fills_up)
+    out = tmp_path / "run"
+    assert main(["run", "--preset", str(short_preset), "--out", str(out), "--rerun", "file"]) == 1
+    captured = capfd.readouterr()
+    errors = [line for line in captured.err.splitlines() if line.startswith("xystage: error")]
+    assert errors == [f"xystage: error: {out / 'bag'}: no space left on device"]
+    assert "Traceback" not in captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "failed"
+    assert summary["reason"] == f"{out / 'bag'}: no space left on device"
+    assert summary["rrd"] is None and summary["rrd_skipped"] == "the run failed"
+    assert summary["messages"]["/joint_states"] < 300
+    assert not (out / "recording.rrd").exists()
+
+
+@pytest.mark.parametrize("where", ["summary", "rrd"])
+def test_no_space_at_the_end_never_leaves_a_finished_summary(short_preset, tmp_path,
+                                                             monkeypatch, capfd, where):
+    from xy_stage_bringup import files, rerun_sink
+    from xy_stage_bringup.cli import main
+    out = tmp_path / "run"
+    if where == "summary":
+        def full(path, document, **kwargs):
+            raise no_space(path)
+        monkeypatch.setattr(files, "write_json_atomic", full)
+        target = out / "summary.json"
+    else:
+        def full(bag, rrd, **kwargs):
+            raise no_space(rrd)
+        monkeypatch.setattr(rerun_sink, "rrd_from_bag", full)
+        target = out / "recording.rrd"
+    assert main(["run", "--preset", str(short_preset), "--out", str(out)]) == 1
+    err = capfd.readouterr().err
+    assert [line for line in err.splitlines() if line.startswith("xystage: error")] == [
+        f"xystage: error: {target}: no space left on device"]
+    assert "Traceback" not in err
+    assert not (out / "recording.rrd").exists()
+    if where == "summary":
+        assert not (out / "summary.json").exists()
+    else:
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["outcome"] == "failed" and summary["rrd"] is None
+    assert (out / "bag" / "metadata.yaml").is_file()     # the bag itself is complete
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 256 KiB tmpfs (root only: skipped where mount is not permitted)."""
+    mountpoint = tmp_path / "tiny"
+    mountpoint.mkdir()
+    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mountpoint)],
+                            capture_output=True, text=True)
+    if result.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {result.stderr.strip()}")
+    yield mountpoint
+    subprocess.run(["umount", "-l", str(mountpoint)], check=False)
+
+
+@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
+def test_a_real_full_disk(make_preset, tiny_disk):
+    out = tiny_disk / "run"
+    preset = make_preset(duration=5.0, name="five_seconds")      # a ~5 MB bag: it cannot fit
+    result = subprocess.run([sys.executable, "-m", "xy_stage_bringup.cli", "run", "--preset",
+                             str(preset), "--out", str(out)],
+                            capture_output=True, text=True, timeout=180)
+    assert result.returncode == 1, result.stderr
+    ours = [line for line in result.stderr.splitlines() if line.startswith("xystage: error:")]
+    assert len(ours) == 1 and "no space left on device" in ours[0] and str(out) in ours[0]
+    assert "Traceback" not in result.stderr
+    summary_file = out / "summary.json"
+    if summary_file.exists():
+        assert json.loads(summary_file.read_text())["outcome"] == "failed"
+    assert not (out / "recording.rrd").exists()

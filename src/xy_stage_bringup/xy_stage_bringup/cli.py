@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import signal
 import sys
 import threading
@@ -88,42 +90,179 @@ def cmd_batch(args) -> int:
     return 0
 
 
+def _seconds(text: str) -> float:
+    """argparse ``type=``: a duration in seconds, finite and > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number of seconds > 0")
+    return value
+
+
+def _drive_timeout(text: str) -> float:
+    """argparse ``type=`` of --drive-timeout: the bridge's command/state watchdog range."""
+    value = _seconds(text)
+    low, high = 1e-3, 10.0       # BRIDGE_PARAMETERS["command_timeout"]["range"] (no rclpy here)
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"{text} s is outside the bridge's {low:g}..{high:g} s")
+    return value
+
+
+RERUN_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+
+def _rerun_target(text: str) -> str:
+    """argparse ``type=`` of --rerun: file, none, spawn, or a viewer's gRPC URL
+    rerun+http://HOST[:PORT]/proxy (rerun:// and rerun+https:// too), as Rerun parses it."""
+    from urllib.parse import urlsplit
+
+    if text in ("file", "none", "spawn"):
+        return text
+    url = urlsplit(text)
+    try:
+        port = url.port
+    except ValueError:
+        port = -1
+    if url.scheme not in RERUN_SCHEMES or not url.hostname or port == -1 \
+            or url.path != "/proxy" or url.query or url.fragment:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give file, none, spawn, or a viewer URL such as "
+            "rerun+http://127.0.0.1:9876/proxy")
+    return text
+
+
+def _drive(text: str) -> str:
+    """argparse ``type=`` of --drive: sim or udp://HOST:PORT."""
+    from xy_stage_sim.drive_protocol import parse_address
+    if text == "sim":
+        return text
+    try:
+        parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{exc}, or sim") from None
+    return text
+
+
+def _drive_id(text: str) -> str:
+    if not text.strip() or not text.isprintable():
+        raise argparse.ArgumentTypeError(f"{text!r}: give the drive's name (printable, not empty)")
+    return text
+
+
+def _new_run_folder(text: str) -> Path:
+    """argparse ``type=`` of --out: a folder that does not exist yet, in a writable place."""
+    problem = run_folder_problem(Path(text))
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return Path(text)
+
+
+def run_folder_problem(out: Path) -> str:
+    """Why ``out`` cannot become a new run folder ('' if it can): it exists, or the deepest
+    of its parents that exists is not a writable folder."""
+    if out.exists() or out.is_symlink():
+        return f"{out} exists already; choose a new folder (runs are never overwritten)"
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{out}: {parent} is not a folder"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{out}: cannot create it, {parent} is not writable"
+    return ""
+
+
+def run_option_problem(args) -> str:
+    """What is wrong with the combination of ``run`` options ('' if nothing)."""
+    if args.drive == "sim":
+        given = [name for name, value in (("--drive-id", args.drive_id),
+                                          ("--drive-timeout", args.drive_timeout))
+                 if value is not None]
+        if given:
+            return f"{' and '.join(given)} only apply to a networked drive (--drive udp://HOST:PORT)"
+        return ""
+    if args.mode != "realtime":
+        return "a networked drive runs on its own clock: use --mode realtime"
+    if not args.drive_id:
+        return "a networked drive needs --drive-id: the bridge refuses to command a drive " \
+               "it cannot identify"
+    return ""
+
+
 def cmd_run(args) -> int:
     import datetime
 
     from xy_stage_bringup.presets import load_preset
-    from xy_stage_bringup.ros_env import isolate
+    from xy_stage_bringup.ros_env import DomainError, isolate, requested_domain
 
     preset = load_preset(args.preset)
     preset.contour(args.contour)
     preset.controller("x", args.controller)
-    domain = isolate(args.domain_id, args.discovery_range)
-    from xy_stage_bringup.graph import RunError, RunOptions, run_graph
-
-    out = Path(args.out) if args.out else Path("runs") / (
+    problem = run_option_problem(args)
+    out = args.out or Path("runs") / (
         datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         + f"-{args.contour}-{args.controller}-{args.mode}")
+    problem = problem or run_folder_problem(out)
+    try:
+        domain, source = requested_domain(args.domain_id)
+    except DomainError as exc:
+        problem = problem or str(exc)
+    if problem:
+        print(f"xystage run: error: {problem}", file=sys.stderr)
+        return 2
+    if args.discovery_range != "LOCALHOST":
+        print(f"xystage run: warning: --discovery-range {args.discovery_range}: discovery "
+              "goes beyond this machine; nodes elsewhere on the network can join this run "
+              "(and a drive there can receive its commands)", file=sys.stderr)
+    domain = isolate(domain, args.discovery_range)
+    from xy_stage_bringup.graph import (OutputError, RunError, RunOptions, StartInterrupted,
+                                        run_graph)
+
     rerun = None if args.rerun == "none" else args.rerun
     print(f"xystage run: {preset.name} / {args.contour} / {args.controller}, {args.mode}, "
           f"{'one process per node' if args.processes else 'one process'}; "
-          f"ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}; out {out}",
-          file=sys.stderr)
+          f"ROS_DOMAIN_ID={domain} ({source}), discovery {args.discovery_range}; out {out}",
+          file=sys.stderr, flush=True)
     try:
-        summary = run_graph(RunOptions(preset=preset, contour=args.contour,
-                                       controller=args.controller, out=out, mode=args.mode,
-                                       processes=args.processes, rerun=rerun,
-                                       timeout=args.timeout, drive=args.drive,
-                                       drive_id=args.drive_id or "",
-                                       drive_timeout=args.drive_timeout))
+        summary = run_graph(RunOptions(
+            preset=preset, contour=args.contour, controller=args.controller, out=out,
+            mode=args.mode, processes=args.processes, rerun=rerun, timeout=args.timeout,
+            drive=args.drive, drive_id=args.drive_id or "",
+            drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout))
+    except OutputError as exc:
+        print(f"xystage: error: {exc}", file=sys.stderr)
+        return 1
+    except StartInterrupted as exc:                  # before the run folder was made
+        print(f"xystage: interrupted ({exc}): nothing written", file=sys.stderr)
+        return 130
     except RunError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     print(format_summary(summary))
-    return 0 if summary["outcome"] == "finished" and not summary.get("fault") else 1
+    if summary["outcome"] == "failed":
+        print(f"xystage: error: {summary['reason']}", file=sys.stderr)
+    elif summary.get("signal"):
+        kept = "summary.json and the bag are written" + (
+            f", no .rrd ({summary['rrd_skipped']})" if summary.get("rrd_skipped") else "")
+        print(f"xystage: interrupted by {summary['signal']}: {kept}", file=sys.stderr)
+    return run_exit_code(summary)
+
+
+def run_exit_code(summary: dict) -> int:
+    """130 if a signal stopped anything, 0 for a finished run, else 1."""
+    if summary.get("signal") or summary["outcome"] == "interrupted":
+        return 130
+    return 0 if summary["outcome"] == "finished" else 1
 
 
 def format_summary(s: dict) -> str:
-    lines = [f"outcome: {s['outcome']}" + (f" (fault: {s['fault']})" if s.get("fault") else "")]
+    lines = [f"outcome: {s['outcome']}" + (f" ({s['reason']})" if s.get("reason") else "")]
+    if s.get("fault") and s["outcome"] != "faulted":
+        lines.append(f"stage fault at tick {s.get('fault_tick')}: {s['fault']}")
+    if s.get("disabled_at_tick") is not None and s["outcome"] != "disabled":
+        lines.append(f"the stage was switched off at tick {s['disabled_at_tick']}")
     if "ATE_um" in s:
         lines.append(f"ATE {s['ATE_um']:.3f} um, TESD {s['TESD_um']:.3f} um, "
                      f"contour error {s['contour_error_um']:.3f} um, "
@@ -134,9 +273,12 @@ def format_summary(s: dict) -> str:
     if rt:
         lines.append("real time: " + ", ".join(
             f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in rt.items()))
-    lines.append(f"bag: {s['bag']}" + (f"  rrd: {s['rrd']}" if s.get("rrd") else ""))
+    lines.append(f"bag: {s['bag']}" + (f"  rrd: {s['rrd']}" if s.get("rrd") else "")
+                 + (f"  (no rrd: {s['rrd_skipped']})" if s.get("rrd_skipped") else ""))
     if s.get("bag_error"):
         lines.append(f"bag problem: {s['bag_error']}")
+    if s.get("signal") and s["outcome"] != "interrupted":
+        lines.append(f"{s['signal']} after the last tick: the summary is complete")
     return "\n".join(lines)
 
 
@@ -185,6 +327,8 @@ def cmd_presets(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from xy_stage_bringup.ros_env import domain_id_arg
+
     parser = argparse.ArgumentParser(prog="xystage", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -205,24 +349,30 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
     run.add_argument("--controller", default="afsmc", choices=CONTROLLER_NAMES)
     run.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
-    run.add_argument("--out", help="run folder (must not exist; default runs/<time>-...)")
+    run.add_argument("--out", type=_new_run_folder,
+                     help="run folder (must not exist; default runs/<time>-...)")
     run.add_argument("--processes", action="store_true",
                      help="one OS process per node (default: all nodes in one process)")
-    run.add_argument("--rerun", default="file",
+    run.add_argument("--rerun", default="file", type=_rerun_target,
                      help="file (DIR/recording.rrd, default), none, spawn, or a viewer URL "
                           "such as rerun+http://127.0.0.1:9876/proxy")
-    run.add_argument("--domain-id", type=int, default=None,
-                     help="ROS_DOMAIN_ID (default: a free one on this host)")
+    run.add_argument("--domain-id", type=domain_id_arg, default=None,
+                     help="ROS_DOMAIN_ID, 0..232 (default: $ROS_DOMAIN_ID if set, "
+                          "else a free one on this host)")
     run.add_argument("--discovery-range", default="LOCALHOST",
                      choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
-                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine only)")
-    run.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit [s]")
-    run.add_argument("--drive", default="sim",
+                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine "
+                          "only; the others warn)")
+    run.add_argument("--timeout", type=_seconds, default=600.0,
+                     help="wall-clock limit of the contour, finite and > 0 [s] (default 600)")
+    run.add_argument("--drive", default="sim", type=_drive,
                      help="sim (the simulated stage, default) or udp://HOST:PORT: the drive "
                           "bridge to a networked drive (needs --mode realtime and --drive-id)")
-    run.add_argument("--drive-id", help="the drive_id the bridge expects the drive to report")
-    run.add_argument("--drive-timeout", type=float, default=0.2,
-                     help="the bridge's watchdogs (silent drive, silent controllers) [s]")
+    run.add_argument("--drive-id", type=_drive_id,
+                     help="the drive_id the bridge expects the drive to report")
+    run.add_argument("--drive-timeout", type=_drive_timeout, default=None,
+                     help="the bridge's watchdogs (silent drive, silent controllers), "
+                          "0.001..10 [s] (default 0.2)")
     run.set_defaults(func=cmd_run)
 
     emu = sub.add_parser("drive-emulator", help="a networked servo drive (no ROS) on UDP")
@@ -245,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--fast", action="store_true", help="as fast as possible")
     rep.add_argument("--topics", help="comma-separated topics (default: all)")
     rep.add_argument("--loop", action="store_true", help="start again at the end")
-    rep.add_argument("--domain-id", type=int, default=None,
+    rep.add_argument("--domain-id", type=domain_id_arg, default=None,
                      help="ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID if set, "
                           "else a free one; printed at the start)")
     rep.add_argument("--discovery-range", default="LOCALHOST",
@@ -278,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     conf.add_argument("--drive-id", default="xy-emulator",
                       help="the drive_id a udp drive must report")
     conf.add_argument("--preset", default="reference")
-    conf.add_argument("--domain-id", type=int, default=None)
+    conf.add_argument("--domain-id", type=domain_id_arg, default=None)
     conf.set_defaults(func=cmd_conformance)
 
     presets = sub.add_parser("presets", help="list the presets and their files")
@@ -288,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from xy_stage_bringup.presets import PresetError
+    from xy_stage_bringup.ros_env import DomainError
     from contour_planner.contours import ContourError
 
     args = build_parser().parse_args(argv)
@@ -298,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         return args.func(args)
-    except (PresetError, ContourError) as exc:
+    except (PresetError, ContourError, DomainError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,19 +1,26 @@
 """Run the ROS 2 graph: stage, planner, two axis controllers and the recorder.
 
-``run_graph`` resolves a preset into one parameter file, starts the nodes (all in this
-process on the EventsExecutor, or one OS process per node talking over DDS), waits until
-the graph is connected, enables the stage, runs the contour and writes a run folder:
+``run_graph`` resolves a preset into one parameter file, checks that the ROS domain holds
+nothing of ours, starts the nodes (all in this process on the EventsExecutor, or one OS
+process per node talking over DDS), waits until the graph is connected, enables the
+stage, runs the contour and writes a run folder:
 
     <out>/params.yaml     the resolved parameters of every node (ROS 2 parameter file)
     <out>/bag/            rosbag2, MCAP: every topic of the run
     <out>/recording.rrd   the Rerun recording (unless Rerun goes to a viewer or is off)
-    <out>/summary.json    metrics and timing
+    <out>/summary.json    outcome, metrics and timing
+
+The summary's ``outcome`` is one word (``OUTCOMES``) and ``reason`` says why in one line.
+``params.yaml``, ``summary.json`` and the ``.rrd`` are written whole or not at all (a
+temporary name, then a rename). Once the run folder exists, SIGINT and SIGTERM only set a
+flag until ``run_graph`` returns, so the summary is written whatever happens after the
+last tick (the ``.rrd`` is then skipped, and the summary says so).
 """
 from __future__ import annotations
 
 import copy
-import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -23,7 +30,8 @@ from pathlib import Path
 
 
 from stage_contract import topics
-from xy_stage_bringup.bag import BagError, BagReader
+from xy_stage_bringup import files
+from xy_stage_bringup.bag import BagError, BagReader, recorded_topics
 from xy_stage_bringup.presets import Preset, write_parameter_file
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args)
@@ -35,10 +43,57 @@ NODE_MODULES = {   # node name -> (python module, extra ROS args)
 REALTIME_LEAD_TICKS = 200
 BRIDGE_MODULE = "xy_stage_sim.drive_bridge_node"
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
+LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
+OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
+             f"/{topics.RECORDER_NODE}", f"/{LAUNCHER_NODE}")
+# Three guards keep a run from sharing its domain: (1) another xystage run on this host
+# holds the domain's lock file (ros_env.DomainInUse): refused at once, exactly; (2) before
+# anything starts, this process looks at the domain's graph for BUSY_CHECK_WINDOW seconds
+# for our node names and publishers on our topics (anything else: a replay, another tool,
+# a run on another host with a wider discovery range); (3) during start-up and the whole
+# run, a publisher on a recorded topic that is not one of this run's nodes ends the run
+# as failed (Graph.check_publishers).
+# The window, measured here (Fast DDS 2.14, LOCALHOST, a fresh process looking at a running
+# graph): it is seen within ~0.1 s in about a third to a half of the starts; otherwise
+# only when the other side next announces itself (Fast DDS: every 3 s), i.e. after up to
+# ~2.9 s. A window of 3 s would see nearly every graph but cost every run 3 s; 1.0 s sees
+# about half of them for a third of that, and guard (3) catches the rest a moment later.
+BUSY_CHECK_WINDOW = 1.0
+# A new publisher's node name comes with its node's discovery info, a moment after the
+# publisher itself; one still unnamed after this long is not a ROS node's [s]
+UNNAMED_PUBLISHER_GRACE = 5.0
+OUTCOMES = ("finished", "faulted", "disabled", "interrupted", "timed_out", "node_died",
+            "failed")
 
 
 class RunError(RuntimeError):
-    """A run that could not start or did not finish; the message says why."""
+    """A run that could not start; the message says why (``xystage run`` exits 2)."""
+
+
+class DomainBusy(RunError):
+    """The ROS domain already holds nodes or publishers of ours: refused before any start."""
+
+
+class OutputError(RunError):
+    """An output could not be written (a full disk): exit 1, nothing that looks complete."""
+
+
+class StartInterrupted(RunError):
+    """SIGINT or SIGTERM before the contour started."""
+
+
+def join_name(namespace: str, name: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def os_error_text(exc: OSError, path=None) -> str:
+    """One line for a failed write of ``path`` (default: the error's own file name; an
+    atomic write fails on its temporary name, which says less): the path, and "no space
+    left on device" for a full disk."""
+    where = path if path is not None else (exc.filename or "(output)")
+    if files.is_no_space(exc):
+        return files.no_space_message(exc, where)
+    return f"{where}: {exc.strerror or exc}"
 
 
 @dataclass
@@ -55,6 +110,7 @@ class RunOptions:
     drive: str = "sim"               # "sim" (the stage node) or udp://HOST:PORT (the bridge)
     drive_id: str = ""               # with a udp drive: the drive_id the bridge must see
     drive_timeout: float = 0.2       # with a udp drive: the bridge's watchdogs, both ways [s]
+    busy_check_window: float = BUSY_CHECK_WINDOW   # look at the domain this long first [s]
 
 
 def resolved_parameters(opts: RunOptions) -> dict:
@@ -96,38 +152,85 @@ def resolved_parameters(opts: RunOptions) -> dict:
 
 
 class Graph:
-    """The running nodes and how to watch them."""
+    """The running nodes and how to watch them.
 
-    def __init__(self, opts: RunOptions, params_file: Path, bag_path: Path, sink,
-                 interrupted: list | None = None):
+    Made in two steps: ``Graph(...)`` initialises ROS and creates only this process's own
+    node, so that ``domain_users`` can look at the domain before anything of the run
+    exists; ``start(...)`` then creates (or spawns) the nodes and the recorder."""
+
+    def __init__(self, opts: RunOptions, params_file: Path, interrupted: list | None = None):
         import rclpy
         from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self.opts = opts
+        self.interrupted = interrupted if interrupted is not None else []
+        self.children: dict[str, subprocess.Popen] = {}
+        self.stage = None
+        self.planner = None
+        self.recorder = None
+        self.stage_status: dict[str, str] = {}
+        self.publisher_baseline: dict[str, int] = {}
+        self.unknown_since: float | None = None   # a publisher without a node name since
+        self.params_file = params_file
+        self.context_args = ["--ros-args", "--params-file", str(params_file)]
+        # signals are ours: SIGINT/SIGTERM end the run cleanly (the bag is closed)
+        rclpy.init(args=["xystage", *self.context_args],
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = EventsExecutor()
+        self.launcher = rclpy.create_node(LAUNCHER_NODE)
+        self.nodes = [self.launcher]
+        self.executor.add_node(self.launcher)
+        self.spinning = False
+        # A networked drive ticks (and reports its state) before it is enabled: the planner
+        # starts only once the drive is enabled, so the contour never begins on a drive
+        # that is not yet following it. The simulated stage only ticks once enabled.
+        self.deferred = {"/planner"} if opts.drive != "sim" else set()
+
+    def domain_users(self, window: float) -> list[str]:
+        """What of ours the domain already holds (our node names, publishers on our topics),
+        looking for up to ``window`` seconds (see BUSY_CHECK_WINDOW); [] if nothing."""
+        deadline = time.monotonic() + window
+        while True:
+            found = self._ours_on_domain()
+            if found or time.monotonic() >= deadline:
+                break
+            self.check_interrupted()
+            time.sleep(0.02)
+        # a publisher's node name arrives a moment after the publisher: wait a little for it
+        named_by = time.monotonic() + 0.5
+        while any("_UNKNOWN_" in f for f in found) and time.monotonic() < named_by:
+            time.sleep(0.05)
+            found = self._ours_on_domain() or found
+        return [f.replace("_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_", "a node not yet named")
+                for f in found]
+
+    def _ours_on_domain(self) -> list[str]:
+        names = [join_name(ns, n) for n, ns in self.launcher.get_node_names_and_namespaces()]
+        found = []
+        for name in OUR_NODES:
+            others = names.count(name) - (1 if name == f"/{LAUNCHER_NODE}" else 0)
+            if others > 0:
+                found.append(f"node {name}")
+        for topic, _ in recorded_topics():
+            publishers = sorted({join_name(p.node_namespace, p.node_name) for p in
+                                 self.launcher.get_publishers_info_by_topic(topic)})
+            if publishers:
+                found.append(f"{topic} (published by {', '.join(publishers)})")
+        return found
+
+    def start(self, bag_path: Path, sink) -> None:
+        """Create (or spawn) the nodes and the recorder."""
         from diagnostic_msgs.msg import DiagnosticArray
         from std_srvs.srv import SetBool
 
         from stage_contract.ros import DIAGNOSTICS_QOS
         from xy_stage_bringup.recorder import RecorderNode
 
-        self.opts = opts
-        self.interrupted = interrupted if interrupted is not None else []
-        self.children: dict[str, subprocess.Popen] = {}
-        self.stage = None
-        self.stage_status: dict[str, str] = {}
-        self.context_args = ["--ros-args", "--params-file", str(params_file)]
-        from rclpy.signals import SignalHandlerOptions
-        # signals are ours: SIGINT/SIGTERM end the run cleanly (the bag is closed)
-        rclpy.init(args=["xystage", *self.context_args],
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.executor = EventsExecutor()
-        self.nodes = []
-        self.spinning = False
-        # A networked drive ticks (and reports its state) before it is enabled: the planner
-        # starts only once the drive is enabled, so the contour never begins on a drive
-        # that is not yet following it. The simulated stage only ticks once enabled.
-        self.deferred = {"/planner"} if opts.drive != "sim" else set()
-        self.params_file = params_file
+        opts = self.opts
+        new = []
         if opts.processes:
-            self.start_processes(params_file)
+            self.start_processes()
         else:
             from afsmc_controller.controller_node import ControllerNode
             if opts.drive == "sim":
@@ -137,39 +240,41 @@ class Graph:
                 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
                 self.stage = DriveBridgeNode()
             from contour_planner.planner_node import PlannerNode
-            self.nodes += [self.stage, ControllerNode(namespace="/x"),
-                           ControllerNode(namespace="/y")]
+            new += [self.stage, ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
             # created now (creating a node blocks the spinning thread for a while), spun
             # from start_planner() on; its state subscription keeps only the newest state
             self.planner = PlannerNode()
             if not self.deferred:
-                self.start_planner()
+                new.append(self.planner)
         self.recorder = RecorderNode(bag_path, sink)
-        self.launcher = rclpy.create_node("xystage")
-        self.nodes += [self.recorder, self.launcher]
+        new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                           self.on_diagnostics, DIAGNOSTICS_QOS)
-        for node in self.nodes:
+        for node in new:
+            self.nodes.append(node)
             self.executor.add_node(node)
         self.spinning = True
 
     def start_planner(self) -> None:
         self.deferred.discard("/planner")
         if self.opts.processes:
-            self.start_processes(self.params_file, only="/planner")
+            self.start_processes(only="/planner")
             return
         self.nodes.append(self.planner)
         if self.spinning:
             self.executor.add_node(self.planner)
 
-    def start_processes(self, params_file: Path, only: str | None = None) -> None:
+    def start_processes(self, only: str | None = None) -> None:
+        """One process per node, each tied to this one (``node_process``: it gets SIGTERM
+        when this process dies, even by SIGKILL)."""
         for name, (module, extra) in NODE_MODULES.items():
             if (only is not None and name != only) or (only is None and name in self.deferred):
                 continue
             if name == "/stage" and self.opts.drive != "sim":
                 module = BRIDGE_MODULE
-            command = [sys.executable, "-m", module, *self.context_args, *extra]
+            command = [sys.executable, "-m", "xy_stage_bringup.node_process", str(os.getpid()),
+                       module, *self.context_args, *extra]
             self.children[name] = subprocess.Popen(command, env=os.environ.copy())
 
     def on_diagnostics(self, msg) -> None:
@@ -207,9 +312,57 @@ class Graph:
             return self.stage.fault or ""
         return self.stage_status.get("fault", "")
 
+    def _stage_tick(self, name: str) -> int | None:
+        """A tick the stage keeps (``fault_tick``, ``disabled_at_tick``), None if none."""
+        if self.stage is not None:
+            return getattr(self.stage, name, None)
+        text = self.stage_status.get(name, "")
+        return int(text) if text.isdigit() else None
+
+    @property
+    def fault_tick(self) -> int | None:
+        return self._stage_tick("fault_tick")
+
+    @property
+    def disabled_at_tick(self) -> int | None:
+        """The tick at which the stage was switched off from outside (None: it never was)."""
+        return self._stage_tick("disabled_at_tick")
+
     def check_interrupted(self) -> None:
         if self.interrupted:
-            raise RunError(f"interrupted by {self.interrupted[0]} during start-up")
+            raise StartInterrupted(f"{self.interrupted[0]} during start-up")
+
+    def check_publishers(self) -> str:
+        """'' while every publisher on the recorded topics is a node of this run; else what
+        is not: a node name that is not ours, or one of ours twice (a second graph on the
+        domain). Cheap when nothing changed (publisher counts only)."""
+        counts = self.recorder.publisher_counts()
+        if all(n <= self.publisher_baseline.get(t, 0) for t, n in counts.items()):
+            return ""
+        foreign, unknown = [], False
+        for topic in counts:
+            seen: dict[str, int] = {}
+            for info in self.launcher.get_publishers_info_by_topic(topic):
+                name = join_name(info.node_namespace, info.node_name)
+                seen[name] = seen.get(name, 0) + 1
+            for name, n in seen.items():
+                if "_NODE_NAME_UNKNOWN_" in name:
+                    unknown = True          # discovery info not in yet: look again next time
+                elif name not in OUR_NODES or n > 1:
+                    foreign.append(f"{topic} from {name}" + (f" ({n} publishers)" if n > 1 else ""))
+        now = time.monotonic()
+        if unknown:
+            self.unknown_since = self.unknown_since or now
+            if now - self.unknown_since > UNNAMED_PUBLISHER_GRACE:
+                foreign.append("a publisher that has no ROS node name (not a ROS 2 node)")
+        else:
+            self.unknown_since = None
+        if foreign:
+            return ("publishers this run did not start: " + ", ".join(foreign)
+                    + f" (another graph on ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}?)")
+        if not unknown:
+            self.publisher_baseline = counts
+        return ""
 
     def wait_connected(self, timeout: float) -> None:
         """Until every recorded topic has its publisher and the enable service is up."""
@@ -220,6 +373,9 @@ class Graph:
             dead = self.dead_children()
             if dead:
                 raise RunError("a node died during start-up: " + "; ".join(dead))
+            foreign = self.check_publishers()
+            if foreign:
+                raise RunError(foreign)
             missing = [t for t, n in self.recorder.publisher_counts().items()
                        if n == 0 and not (t == topics.CLOCK and self.opts.drive != "sim")
                        and not (t == topics.SETPOINT and "/planner" in self.deferred)]
@@ -270,13 +426,13 @@ class Graph:
                 p.wait()
         if self.stage is not None:
             self.stage.stop()
-        self.recorder.close()
+        if self.recorder is not None:
+            self.recorder.close()
         for node in self.nodes:
             self.executor.remove_node(node)
             node.destroy_node()
-        planner = getattr(self, "planner", None)
-        if planner is not None and planner not in self.nodes:
-            planner.destroy_node()           # created, never started (the run ended first)
+        if self.planner is not None and self.planner not in self.nodes:
+            self.planner.destroy_node()      # created, never started (the run ended first)
         self.executor.shutdown()
         if rclpy.ok():
             rclpy.shutdown()
@@ -291,31 +447,112 @@ def expected_counts(nodes: dict) -> dict:
     return counts
 
 
+def write_parameters_atomic(path: Path, nodes: dict) -> None:
+    """``presets.write_parameter_file`` whole or not at all: a temporary name, flushed to
+    disk, then renamed into place."""
+    temporary = path.with_name(f".{path.name}.part")
+    try:
+        write_parameter_file(temporary, nodes)
+        with open(temporary, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
 def run_graph(opts: RunOptions) -> dict:
-    """Run the graph once; returns the summary (also written to ``summary.json``)."""
+    """Run the graph once; returns the summary (also written to ``summary.json``).
+
+    Raises ``RunError`` when the run is refused before anything started (``--out`` exists,
+    a bad option, the domain is busy: then nothing is left on disk) and ``OutputError``
+    when an output cannot be written (a full disk): then there is no summary, or one that
+    says the run failed. Every other ending is in the summary's ``outcome``."""
     out = Path(opts.out)
     if out.exists():
         raise RunError(f"{out} exists already; choose a new --out (runs are never overwritten)")
     nodes = resolved_parameters(opts)
-    out.mkdir(parents=True)
-    params_file = out / "params.yaml"
-    write_parameter_file(params_file, nodes)
-    sink = None
-    rrd = out / "recording.rrd" if opts.rerun == "file" else None
-    if opts.rerun and opts.rerun != "file":
-        # live to a viewer: stream during the run (an .rrd file is written from the bag after
-        # the run instead, which costs the 1 kHz loop nothing)
-        from xy_stage_bringup.rerun_sink import RerunSink
-        sink = RerunSink(opts.rerun, recording_name=out.name)
-    bag_path = out / "bag"
+    from xy_stage_bringup.ros_env import DomainInUse, check_domain_id
+    domain = check_domain_id(os.environ.get("ROS_DOMAIN_ID", "0") or "0", "ROS_DOMAIN_ID ")
+    held = DomainInUse(domain)
+    if not held.held:
+        raise DomainBusy(f"ROS_DOMAIN_ID={domain} is in use by another xystage run on this "
+                         f"host ({held.path} is locked); wait for it or choose another "
+                         "--domain-id")
     interrupted: list[str] = []
+    # from here until the summary is written, SIGINT and SIGTERM only ask the run to stop
     previous = {s: signal.signal(s, lambda n, f: interrupted.append(signal.Signals(n).name))
                 for s in (signal.SIGINT, signal.SIGTERM)}
-    graph = None
-    outcome = "finished"
-    start_wall = None
     try:
-        graph = Graph(opts, params_file, bag_path, sink, interrupted)
+        return _run(opts, out, nodes, interrupted)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        held.release()
+
+
+def _make_run_folder(out: Path, nodes: dict, keep: Path) -> Path:
+    """Create ``out`` (and its missing parents below ``keep``) and its params.yaml; on a
+    failed write nothing of it is left."""
+    params_file = out / "params.yaml"
+    try:
+        out.mkdir(parents=True)
+    except FileExistsError:
+        raise RunError(f"{out} exists already; choose a new --out "
+                       "(runs are never overwritten)") from None
+    except OSError as exc:
+        _remove_run_folder(out.parent, keep)
+        raise OutputError(os_error_text(exc, out)) from exc
+    try:
+        write_parameters_atomic(params_file, nodes)
+    except OSError as exc:
+        _remove_run_folder(out, keep)
+        raise OutputError(os_error_text(exc, params_file)) from exc
+    return params_file
+
+
+def _remove_run_folder(out: Path, keep: Path) -> None:
+    """Remove ``out`` and the (then empty) parents ``mkdir`` made for it, up to ``keep``."""
+    if out == keep:
+        return
+    shutil.rmtree(out, ignore_errors=True)
+    parent = out.parent
+    while parent != keep and parent.exists():
+        try:
+            parent.rmdir()
+        except OSError:
+            break
+        parent = parent.parent
+
+
+def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> dict:
+    keep = out.parent                    # the deepest folder that exists already
+    while not keep.exists():
+        keep = keep.parent
+    if interrupted:                      # before anything is written: nothing to keep
+        raise StartInterrupted(f"{interrupted[0]} before the run started")
+    params_file = _make_run_folder(out, nodes, keep)
+    sink = None
+    rrd = out / "recording.rrd" if opts.rerun == "file" else None
+    bag_path = out / "bag"
+    graph = None
+    outcome, reason = "finished", ""
+    wall, realtime, fault, counts = 0.0, None, "", {}
+    fault_tick = disabled_tick = None
+    try:
+        if opts.rerun and opts.rerun != "file":
+            # live to a viewer: stream during the run (an .rrd file is written from the bag
+            # after the run instead, which costs the 1 kHz loop nothing)
+            from xy_stage_bringup.rerun_sink import RerunSink
+            sink = RerunSink(opts.rerun, recording_name=out.name)
+        graph = Graph(opts, params_file, interrupted)
+        busy = graph.domain_users(opts.busy_check_window)
+        if busy:
+            raise DomainBusy(
+                f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} is in use: "
+                + "; ".join(busy) + " (another xystage run, a replay or a drive?); "
+                "stop it or choose another --domain-id")
+        graph.start(bag_path, sink)
+        sink = None                                  # the recorder closes it
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
         graph.enable()
         if graph.deferred:
@@ -331,32 +568,44 @@ def run_graph(opts: RunOptions) -> dict:
             while time.monotonic() < turn_end and not graph.finished:
                 graph.spin(0.05)
             now = time.monotonic()
-            if interrupted:
-                outcome = f"interrupted by {interrupted[0]}"
+            if interrupted and not graph.finished:
+                outcome, reason = "interrupted", f"{interrupted[0]} at tick {graph.tick}"
+                break
+            if graph.recorder.error is not None:
+                outcome, reason = "failed", os_error_text(graph.recorder.error, bag_path)
+                break
+            foreign = graph.check_publishers()
+            if foreign:
+                outcome, reason = "failed", f"at tick {graph.tick}: {foreign}"
                 break
             dead = graph.dead_children()
             if dead:
-                outcome = "node died: " + "; ".join(dead)
+                outcome, reason = "node_died", "; ".join(dead)
                 break
             if now > deadline:
-                outcome = f"timed out after {opts.timeout:.0f} s at tick {graph.tick}"
+                outcome, reason = "timed_out", f"after {opts.timeout:g} s at tick {graph.tick}"
                 break
-            if graph.fault and fault_since is None:
-                fault_since = now
+            if graph.fault:
+                fault = fault or graph.fault
+                fault_tick = fault_tick if fault_tick is not None else (
+                    graph.fault_tick if graph.fault_tick is not None else graph.tick)
+                if fault_since is None:
+                    fault_since = now
             if opts.mode == "lockstep" and fault_since is not None and now - fault_since > 2.0:
-                outcome = f"fault: {graph.fault}"     # lockstep stops ticking once at rest
-                break
+                break                                  # lockstep stops ticking once at rest
             if opts.progress and now - last_report >= 1.0:
                 last_report = now
                 rtf = graph.tick * opts.preset.sample_time / (now - start_wall)
+                disabled = graph.disabled_at_tick
                 print(f"  tick {graph.tick}/{total} ({100 * graph.tick / max(total, 1):.0f} %),"
-                      f" RTF {rtf:.2f}" + (f", FAULT: {graph.fault}" if graph.fault else ""),
+                      f" RTF {rtf:.2f}" + (f", FAULT: {graph.fault}" if graph.fault else "")
+                      + (f", DISABLED at tick {disabled}" if disabled is not None else ""),
                       file=sys.stderr, flush=True)
         wall = time.monotonic() - start_wall
         # let the recorder drain what is still in flight
         expected = expected_counts(nodes) if opts.mode == "lockstep" else {}
         drain_until = time.monotonic() + (3.0 if expected else 0.3)
-        while time.monotonic() < drain_until:
+        while time.monotonic() < drain_until and graph.recorder.error is None:
             graph.spin(0.02)
             if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
                 break
@@ -366,39 +615,129 @@ def run_graph(opts: RunOptions) -> dict:
             realtime = {k: _number(v) for k, v in graph.stage_status.items()
                         if k.startswith(("ticks", "tick_rate", "deadline", "late", "missing",
                                          "latency", "lost", "bad_packets", "stale"))}
-        fault = graph.fault
+        if graph.fault and not fault:
+            fault = graph.fault
+        if fault and fault_tick is None:
+            fault_tick = graph.fault_tick if graph.fault_tick is not None else graph.tick
+        disabled_tick = graph.disabled_at_tick
         counts = dict(graph.recorder.counts)
-    except RunError as exc:
-        outcome = f"failed: {exc}"
-        wall, realtime, fault, counts = 0.0, None, "", {}
-    finally:
+    except DomainBusy:
         if graph is not None:
             graph.shutdown()
-        elif sink is not None:
+            graph = None
+        if sink is not None:
             sink.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    summary = {"outcome": outcome, "preset": opts.preset.name, "contour": opts.contour,
-               "controller": opts.controller, "mode": opts.mode,
+            sink = None
+        _remove_run_folder(out, keep)                # refused: nothing of the run is left
+        raise
+    except StartInterrupted as exc:
+        outcome, reason = "interrupted", str(exc)
+    except RunError as exc:
+        outcome, reason = "failed", str(exc)
+    except OSError as exc:                           # the bag could not be created, ...
+        outcome, reason = "failed", os_error_text(exc)
+    finally:
+        shutdown_problem = ""
+        if graph is not None:
+            try:
+                graph.shutdown()
+            except Exception as exc:     # kept in the summary: it must be written anyway
+                shutdown_problem = f"stopping the graph failed: {exc!r}"
+        if sink is not None:
+            sink.close()
+    if graph is not None and graph.recorder is not None and graph.recorder.error is not None \
+            and outcome != "failed":
+        outcome, reason = "failed", os_error_text(graph.recorder.error, bag_path)
+    if outcome == "finished" and fault:
+        outcome, reason = "faulted", f"stage fault at tick {fault_tick}: {fault}"
+    elif outcome == "finished" and disabled_tick is not None:
+        outcome, reason = "disabled", (
+            f"the stage was switched off from outside at tick {disabled_tick} "
+            f"(t = {disabled_tick * opts.preset.sample_time:.3f} s): zero current from then on")
+    summary = {"outcome": outcome, "reason": reason, "preset": opts.preset.name,
+               "contour": opts.contour, "controller": opts.controller, "mode": opts.mode,
                "processes": "one per node" if opts.processes else "one",
                "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID"),
-               "bag": str(bag_path), "rrd": str(rrd) if rrd else None,
-               "params": str(params_file),
-               "wall_time_s": wall, "fault": fault, "messages": counts}
+               "discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"),
+               "bag": str(bag_path), "rrd": None, "params": str(params_file),
+               "wall_time_s": wall, "fault": fault, "fault_tick": fault_tick,
+               "disabled_at_tick": disabled_tick,
+               "disabled_at_s": None if disabled_tick is None
+               else disabled_tick * opts.preset.sample_time,
+               "signal": None, "messages": counts}
+    if shutdown_problem:
+        summary["shutdown_error"] = shutdown_problem
     if bag_path.exists():
         try:
             summary.update(bag_metrics(bag_path, opts, nodes))
-            if rrd is not None:
-                from xy_stage_bringup.rerun_sink import rrd_from_bag
-                rrd_from_bag(bag_path, rrd, recording_name=out.name)
         except BagError as exc:
             summary["bag_error"] = str(exc)
+        except Exception as exc:      # a partial bag of a failed run: the summary still comes
+            summary["bag_error"] = f"{bag_path}: cannot compute the metrics: {exc!r}"
         if summary.get("ticks") and wall > 0:
             summary["rtf"] = summary["ticks"] * opts.preset.sample_time / wall
     if realtime is not None:
         summary["realtime"] = realtime
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if rrd is not None:
+        summary["rrd_skipped"] = "not written: the run stopped while it was being written"
+    _write_summary(out, summary, interrupted)
+    if rrd is not None:
+        skipped = _write_rrd(bag_path, rrd, out.name, summary, interrupted)
+        if skipped:
+            summary["rrd_skipped"] = skipped
+        else:
+            summary["rrd"] = str(rrd)
+            del summary["rrd_skipped"]
+        _write_summary(out, summary, interrupted)
     return summary
+
+
+def _write_rrd(bag_path: Path, rrd: Path, name: str, summary: dict, interrupted: list) -> str:
+    """Write the .rrd from the bag; '' when written, else why not (a signal, before or
+    while it is written, skips it; a failed write, e.g. a full disk, makes the run failed)."""
+    if interrupted:
+        return f"interrupted by {interrupted[0]}"
+    if summary["outcome"] == "failed":
+        return "the run failed"
+    if not bag_path.exists() or "bag_error" in summary:
+        return "no readable bag"
+    from xy_stage_bringup.rerun_sink import rrd_from_bag
+    try:
+        written = rrd_from_bag(bag_path, rrd, recording_name=name, stop=lambda: bool(interrupted))
+    except (OSError, RuntimeError) as exc:    # Rerun's writer says RuntimeError on a full disk
+        if isinstance(exc, OSError):
+            text = os_error_text(exc, rrd)
+        elif _disk_full(rrd.parent):
+            text = f"{rrd}: no space left on device"
+        else:
+            text = f"{rrd}: the Rerun writer failed: {exc}"
+        summary["outcome"], summary["reason"] = "failed", text
+        return text
+    if written is None:
+        return f"interrupted by {interrupted[0]}"
+    return ""
+
+
+def _disk_full(folder: Path) -> bool:
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < 64 * 1024
+
+
+def _write_summary(out: Path, summary: dict, interrupted: list) -> None:
+    summary["signal"] = interrupted[0] if interrupted else None
+    target = out / "summary.json"
+    try:
+        files.write_json_atomic(target, summary)
+    except OSError as exc:
+        # the one written before the .rrd must not stay to claim more than is true
+        target.unlink(missing_ok=True)
+        text = os_error_text(exc, target)
+        if summary.get("outcome") == "failed":          # say the first cause first
+            text = f"{summary['reason']}; no summary.json either ({text})"
+        raise OutputError(text) from exc
 
 
 def _number(text: str):

@@ -7,6 +7,10 @@ contents every time. ``close()`` finishes the bag; the entrypoint calls it on SI
 SIGTERM too, so an interrupted run still leaves a readable bag. An existing output path is
 an error, never overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes
 of the topics it asks for.
+
+A write that fails (a full disk) does not raise inside the executor: the recorder stops
+recording, keeps the error in ``error`` and the run that owns it ends on it. The bag then
+stays as it is on disk (a partial bag, without its metadata if closing fails too).
 """
 from __future__ import annotations
 
@@ -42,6 +46,7 @@ class RecorderNode(Node):
         self.sink = sink
         self.counts: dict[str, int] = {}
         self.closed = False
+        self.error: OSError | None = None   # the first failed write (then nothing more)
         store = typestore()
         self.subscriptions_by_topic = {}
         for topic, type_name in recorded_topics():
@@ -56,9 +61,13 @@ class RecorderNode(Node):
             self.counts[topic] = 0
 
     def on_message(self, connection, topic: str, data: bytes, to_sink: bool) -> None:
-        if self.closed:
+        if self.closed or self.error is not None:
             return
-        self.writer.write(connection, stamp_of_cdr(data), data)
+        try:
+            self.writer.write(connection, stamp_of_cdr(data), data)
+        except OSError as exc:
+            self.fail(exc)
+            return
         self.counts[topic] += 1
         if to_sink:
             self.sink.add(topic, data)
@@ -66,9 +75,19 @@ class RecorderNode(Node):
     def publisher_counts(self) -> dict[str, int]:
         return {t: s.get_publisher_count() for t, s in self.subscriptions_by_topic.items()}
 
+    def fail(self, exc: OSError) -> None:
+        """Stop recording after a failed write (``close`` still tries to finish the bag)."""
+        if self.error is None:
+            self.error = exc
+
     def close(self) -> None:
+        """Finish the bag (a failed close is kept in ``error``) and the sink."""
         if not self.closed:
             self.closed = True
-            self.writer.close()
-            if self.sink is not None:
-                self.sink.close()
+            try:
+                self.writer.close()
+            except OSError as exc:
+                self.error = self.error or exc
+        if self.sink is not None:
+            sink, self.sink = self.sink, None
+            sink.close()

@@ -120,19 +120,38 @@ class RerunSink:
         self.stream.disconnect()
 
 
-def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None) -> int:
+def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None,
+                 stop=lambda: False) -> int | None:
     """Write the Rerun recording of a bag (all its ticks in a few ``send_columns`` calls);
-    returns the number of messages converted."""
+    returns the number of messages converted, or None when ``stop()`` (polled every 1000
+    messages) said to give up. The file is written under a temporary name beside
+    ``rrd_path`` and renamed when complete, so a stopped or failed conversion leaves no
+    ``.rrd`` (Rerun reports a failed write, e.g. a full disk, as a RuntimeError on close)."""
+    import os
+    from pathlib import Path
+
     from rosbags.rosbag2 import Reader
 
-    sink = RerunSink(str(rrd_path), flush_every=10**9, recording_name=recording_name)
+    rrd_path = Path(rrd_path)
+    temporary = rrd_path.with_name(f".{rrd_path.name}.part")
     count = 0
     try:
-        with Reader(bag_path) as reader:
-            connections = [c for c in reader.connections if c.topic in sink.topics]
-            for connection, _, data in reader.messages(connections=connections):
-                sink.add(connection.topic, bytes(data))
-                count += 1
+        sink = RerunSink(str(temporary), flush_every=10**9, recording_name=recording_name)
+        try:
+            with Reader(bag_path) as reader:
+                connections = [c for c in reader.connections if c.topic in sink.topics]
+                for connection, _, data in reader.messages(connections=connections):
+                    sink.add(connection.topic, bytes(data))
+                    count += 1
+                    if count % 1000 == 0 and stop():
+                        return None
+        finally:
+            sink.close()
+        if stop():
+            return None
+        os.replace(temporary, rrd_path)
+        temporary = None
     finally:
-        sink.close()
+        if temporary is not None:
+            temporary.unlink(missing_ok=True)
     return count

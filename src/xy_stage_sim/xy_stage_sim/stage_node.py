@@ -97,6 +97,8 @@ class StageNode(Node):
         self.tick = 0
         self.enabled = p["auto_enable"]
         self.fault: str | None = None
+        self.fault_tick: int | None = None        # the tick of the first fault of the run
+        self.disabled_at_tick: int | None = None  # the tick it was first switched off after on
         self.finished = False
         self.started = False
         self.pending: dict[str, AxisCommand] = {}
@@ -135,6 +137,8 @@ class StageNode(Node):
 
     def on_enable(self, request, response):
         with self.lock:
+            if self.enabled and not request.data and self.disabled_at_tick is None:
+                self.disabled_at_tick = self.tick     # kept: a run can tell it was stopped
             self.enabled = bool(request.data)
             response.success = True
             response.message = "enabled" if self.enabled else "disabled: zero current"
@@ -230,6 +234,8 @@ class StageNode(Node):
     def set_fault(self, cause: str) -> None:
         if self.fault is None:
             self.fault = cause
+            if self.fault_tick is None:
+                self.fault_tick = self.tick
             self.get_logger().error(f"FAULT at tick {self.tick}: {cause}; zero current until reset")
             self.publish_diagnostics()
 
@@ -296,7 +302,9 @@ class StageNode(Node):
         else:
             level, message = OK, "running" if self.started else "enabled, waiting to start"
         values = {"tick": self.tick, "mode": self.mode, "enabled": self.enabled,
-                  "fault": self.fault or "", "finished": self.finished}
+                  "fault": self.fault or "", "finished": self.finished,
+                  "fault_tick": "" if self.fault_tick is None else self.fault_tick,
+                  "disabled_at_tick": "" if self.disabled_at_tick is None else self.disabled_at_tick}
         for a in AXES:
             values[f"{a}.position_m"] = float(self.states[a][X])
             values[f"{a}.velocity_m_per_s"] = float(self.states[a][V])
