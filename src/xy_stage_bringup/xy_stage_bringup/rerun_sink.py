@@ -715,10 +715,33 @@ def recorded_contour(params: RunParameters, name: str, rows: Rows):
     return contour
 
 
-def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None) -> int:
+def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None,
+                 stop=lambda: False) -> int | None:
     """Write the Rerun recording of a bag (all its ticks in a few ``send_columns`` calls);
-    returns the number of messages converted. Ts, the joints and the contour come from the
-    params.yaml beside the bag if there is one (else Ts from the setpoints, no contour)."""
+    returns the number of messages converted, or None when ``stop()`` (polled every 1000
+    messages) said to give up. Ts, the joints and the contour come from the params.yaml
+    beside the bag if there is one (else Ts from the setpoints, no contour).
+
+    The file is written under a temporary name beside ``rrd_path`` and renamed when
+    complete, so a stopped or failed conversion leaves no ``.rrd`` (Rerun reports a failed
+    write, e.g. a full disk, as a RuntimeError on close)."""
+    import os
+
+    rrd_path = Path(rrd_path)
+    temporary = rrd_path.with_name(f".{rrd_path.name}.part")
+    try:
+        count = _write_rrd(bag_path, temporary, recording_name, stop)
+        if count is None or stop():
+            return None
+        os.replace(temporary, rrd_path)
+        temporary = None
+        return count
+    finally:
+        if temporary is not None:
+            temporary.unlink(missing_ok=True)
+
+
+def _write_rrd(bag_path, rrd_path: Path, recording_name, stop) -> int | None:
     from rosbags.rosbag2 import Reader
 
     params = run_parameters(Path(bag_path))
@@ -729,6 +752,8 @@ def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None) -> int:
         for connection, _, data in reader.messages(connections=connections):
             collector.add(connection.topic, bytes(data))
             count += 1
+            if count % 1000 == 0 and stop():
+                return None
     rows = collector.take(final=True)
     diagnostics = collector.take_diagnostics()
     contour = recorded_contour(params, collector.contour, rows) if rows is not None else None
