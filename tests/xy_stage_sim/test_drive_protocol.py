@@ -51,3 +51,38 @@ def test_addresses():
     for bad in ("tcp://127.0.0.1:1", "udp://127.0.0.1", "udp://h:0", "udp://h:x"):
         with pytest.raises(ValueError, match="udp://HOST:PORT|bad port"):
             proto.parse_address(bad)
+
+
+def test_the_fast_codecs_match_the_construct_declaration():
+    """build_/parse_ use struct codecs on the 1 kHz path; the construct structs declare the
+    wire format: both must agree byte for byte, every field at its full range."""
+    import random
+    rng = random.Random(7)
+    for _ in range(200):
+        state = dict(sequence=rng.randrange(2**32), tick=rng.randrange(2**64),
+                     drive_id="".join(rng.choice("abcxyz-0189") for _ in range(rng.randrange(17))),
+                     flags=rng.randrange(256), fault=rng.randrange(256),
+                     command_sequence=rng.randrange(2**32), round_trip_us=rng.randrange(2**32),
+                     deadline_misses=rng.randrange(2**32), rejected=rng.randrange(2**32),
+                     position=[rng.uniform(-1, 1), rng.uniform(-1e300, 1e300)],
+                     velocity=[rng.uniform(-1, 1), -0.0], current=[math.inf, rng.uniform(-10, 10)])
+        packet = proto.build_state(**state)
+        assert packet == proto.StatePacket.build({"body": {"value": state}})
+        declared = proto.StatePacket.parse(packet).body.value
+        fast = proto.parse_state(packet)
+        for key in state:
+            assert list(fast[key]) == list(declared[key]) if isinstance(state[key], list) \
+                else fast[key] == declared[key] == getattr(fast, key)
+        command = dict(sequence=rng.randrange(2**32), tick=rng.randrange(2**64),
+                       flags=rng.randrange(256), current=[rng.uniform(-10, 10), math.nan])
+        packet = proto.build_command(**command)
+        assert packet == proto.CommandPacket.build({"body": {"value": command}})
+        fast = proto.parse_command(packet)
+        assert (fast.sequence, fast.tick, fast.flags, fast.current[0]) == \
+            (command["sequence"], command["tick"], command["flags"], command["current"][0])
+    assert proto.STATE_SIZE == 103 and proto.COMMAND_SIZE == 38
+
+
+def test_a_drive_id_longer_than_its_field_is_refused():
+    with pytest.raises(ValueError, match="longer than 16 bytes"):
+        proto.build_state(**{**STATE, "drive_id": "a-very-long-drive-name"})

@@ -27,11 +27,17 @@ number, or (while enabling) answering a state more than 100 ticks old (late) is 
 counted in ``rejected``. The drive applies the newest valid command on each tick, disables
 itself (fault COMMAND_TIMEOUT) when no valid command arrived for its timeout, and treats
 NaN/inf or a current beyond its limit as a fault (BAD_COMMAND).
+
+The ``construct`` structs below are the declaration of the wire format. Packets are built
+and parsed on the 1 kHz path by precompiled ``struct`` codecs of the same layout (about
+2 us a packet instead of 30-60 us with construct, which on a 2-core machine is a tenth of
+the tick budget at both ends); the tests check that both agree byte for byte.
 """
 from __future__ import annotations
 
 import enum
 import math
+import struct
 import zlib
 
 from construct import (Array, Checksum, ChecksumError, Const, ConstructError, Float64b, Int8ub,
@@ -73,39 +79,67 @@ StatePacket = _framed(StateBody)
 CommandPacket = _framed(CommandBody)
 
 
-def build_state(**fields) -> bytes:
-    return StatePacket.build({"body": {"value": fields}})
+# The same layouts as StateBody and CommandBody, for the struct module (big-endian).
+_STATE_BODY = struct.Struct(">4sBIQ16sBBIIII6d")
+_COMMAND_BODY = struct.Struct(">4sBIQB2d")
+_CRC = struct.Struct(">I")
+STATE_SIZE = _STATE_BODY.size + _CRC.size          # 103
+COMMAND_SIZE = _COMMAND_BODY.size + _CRC.size      # 38
+
+
+class Packet(dict):
+    """A parsed packet: its fields by name, as attributes or items (like construct's
+    Container)."""
+    __getattr__ = dict.__getitem__
+
+
+def _frame(body: bytes) -> bytes:
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def build_state(*, sequence, tick, drive_id, flags, fault, command_sequence, round_trip_us,
+                deadline_misses, rejected, position, velocity, current) -> bytes:
+    name = drive_id.encode("ascii")
+    if len(name) > 16:
+        raise ValueError(f"drive_id {drive_id!r} is longer than 16 bytes")
+    return _frame(_STATE_BODY.pack(MAGIC, STATE, sequence, tick, name, flags, fault,
+                                   command_sequence, round_trip_us, deadline_misses, rejected,
+                                   *position, *velocity, *current))
 
 
 def build_command(sequence: int, tick: int, flags: int, current) -> bytes:
-    return CommandPacket.build({"body": {"value": dict(sequence=sequence, tick=tick, flags=flags,
-                                                       current=list(current))}})
+    return _frame(_COMMAND_BODY.pack(MAGIC, COMMAND, sequence, tick, flags, *current))
 
 
-def _parse(packet, data: bytes):
-    size = STATE_SIZE if packet is StatePacket else COMMAND_SIZE
+def _check(data: bytes, size: int, kind: int) -> None:
     if len(data) != size:
         raise ProtocolError(f"wrong size: {len(data)} bytes, expected {size}")
+    if data[:4] != MAGIC:
+        raise ProtocolError(f"malformed packet: magic {bytes(data[:4])!r}, expected {MAGIC!r}")
+    if data[4] != kind:
+        raise ProtocolError(f"malformed packet: kind {data[4]}, expected {kind}")
+    if _CRC.unpack_from(data, size - 4)[0] != zlib.crc32(data[:size - 4]):
+        raise ProtocolError("bad CRC")
+
+
+def parse_state(data: bytes) -> Packet:
+    _check(data, STATE_SIZE, STATE)
+    (_, _, sequence, tick, name, flags, fault, command_sequence, round_trip_us, deadline_misses,
+     rejected, x, y, vx, vy, ix, iy) = _STATE_BODY.unpack_from(data)
     try:
-        return packet.parse(data).body.value
-    except ChecksumError as exc:
-        raise ProtocolError("bad CRC") from exc
-    except ConstructError as exc:
-        raise ProtocolError(f"malformed packet: {exc.__class__.__name__}") from exc
+        drive_id = name.rstrip(b"\0").decode("ascii")
+    except UnicodeDecodeError as exc:
+        raise ProtocolError("malformed packet: drive_id is not ASCII") from exc
+    return Packet(sequence=sequence, tick=tick, drive_id=drive_id, flags=flags, fault=fault,
+                  command_sequence=command_sequence, round_trip_us=round_trip_us,
+                  deadline_misses=deadline_misses, rejected=rejected, position=[x, y],
+                  velocity=[vx, vy], current=[ix, iy])
 
 
-STATE_SIZE = len(build_state(sequence=0, tick=0, drive_id="", flags=0, fault=0, command_sequence=0,
-                             round_trip_us=0, deadline_misses=0, rejected=0, position=[0, 0],
-                             velocity=[0, 0], current=[0, 0]))
-COMMAND_SIZE = len(build_command(0, 0, 0, [0.0, 0.0]))
-
-
-def parse_state(data: bytes):
-    return _parse(StatePacket, data)
-
-
-def parse_command(data: bytes):
-    return _parse(CommandPacket, data)
+def parse_command(data: bytes) -> Packet:
+    _check(data, COMMAND_SIZE, COMMAND)
+    _, _, sequence, tick, flags, ix, iy = _COMMAND_BODY.unpack_from(data)
+    return Packet(sequence=sequence, tick=tick, flags=flags, current=[ix, iy])
 
 
 def finite(values) -> bool:
