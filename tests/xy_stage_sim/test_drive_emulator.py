@@ -120,3 +120,22 @@ def test_a_new_host_cannot_enable_with_its_first_packet(emulator):
     intruder.send(proto.ENABLE, (3.0, 0.0))          # first word of a new session: "enable"
     states = intruder.run(0.2, flags=proto.ENABLE, current=(3.0, 0.0), answer=False)
     assert states and all(not s.flags & proto.ENABLED for s in states[-50:])
+
+
+def test_one_drain_takes_every_queued_command_and_applies_the_newest():
+    values = dict(load_preset("reference").nodes["/stage"])
+    emu = DriveEmulator(values, port=0)               # not ticking: the test drains by hand
+    try:
+        host = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        host.connect(emu.address)
+        host.send(proto.build_command(1, 0, 0, [0.0, 0.0]))                  # hello
+        for sequence, current in ((2, 0.5), (3, 1.0), (4, 1.5)):            # queued at once
+            host.send(proto.build_command(sequence, 0, proto.ENABLE, [current, -current]))
+        emu.drain()
+        assert emu.command_sequence == 4 and emu.current == [1.5, -1.5] and emu.enabled
+        assert emu.rejected == 0
+        emu.drain()                                   # nothing left: returns at once
+        assert emu.command_sequence == 4
+        host.close()
+    finally:
+        emu.close()

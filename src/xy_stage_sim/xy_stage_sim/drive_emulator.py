@@ -36,6 +36,8 @@ class DriveEmulator:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
+        self.poller = select.poll()
+        self.poller.register(self.sock, select.POLLIN)
         self.address = self.sock.getsockname()
         self.host_address = None
         self.awaiting_hello = True
@@ -117,10 +119,11 @@ class DriveEmulator:
         self.current = current
 
     def drain(self) -> None:
-        while True:
+        """Handle every command that has arrived (the newest valid one is applied next)."""
+        while self.poller.poll(0):     # ~2 us when empty; a recv that raises costs ~10 us
             try:
                 data, sender = self.sock.recvfrom(2048)
-            except BlockingIOError:
+            except OSError:            # the host's port is gone (ICMP): nothing to read
                 return
             self.on_datagram(data, sender, time.monotonic_ns())
 
