@@ -10,6 +10,7 @@ the drive goes silent or the controllers stop: the drive then disables itself.
 from __future__ import annotations
 
 import math
+import select
 import socket
 import threading
 import time
@@ -55,6 +56,7 @@ class BridgeStats:
         self.states = 0
         self.bad_packets = 0          # CRC or format errors
         self.stale_states = 0         # repeated or older sequence numbers
+        self.superseded_states = 0    # read behind a newer one: not published
         self.drive_restarts = 0       # the drive's sequence and tick started again
         self.lost_states = 0          # gaps in the state sequence
         self.commands_sent = 0
@@ -83,6 +85,7 @@ class BridgeStats:
                 "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
                 "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
                 "stale_packets": self.stale_states,
+                "superseded_states": self.superseded_states,
                 "drive_restarts": self.drive_restarts,
                 "latency_p50_us": float(np.percentile(lat, 50)) if lat.size else None,
                 "latency_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
@@ -104,6 +107,8 @@ class DriveBridgeNode(Node):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect((self.host, self.port))
         self.sock.setblocking(False)
+        self.poller = select.poll()
+        self.poller.register(self.sock, select.POLLIN)
         self.lock = threading.Lock()
         self.enabled = p["auto_enable"]
         self.bridge_fault: str | None = None
@@ -115,6 +120,9 @@ class DriveBridgeNode(Node):
         self.first_tick: int | None = None
         self.drive_tick = 0
         self.newest: dict[str, AxisCommand] = {}
+        self.pending = None                # (state, received_ns): the newest, not yet published
+        self.arrival_ns: int | None = None  # monotonic time of the drive's tick 0 arriving
+        self.published: tuple[int, int] | None = None    # (tick, monotonic ns) of the last
         self.received_ns: dict[int, int] = {}
         self.commands_flowing = False      # commands arrived while enabled (watchdog armed)
         self.last_sent_ns = 0
@@ -126,6 +134,7 @@ class DriveBridgeNode(Node):
         self.finished = False
         self.stats = BridgeStats()
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
+        self.diag_period = -1           # tick // diag_every of the last report
         self.state_msg = JointState(name=list(p["joint_names"]))
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
@@ -179,28 +188,71 @@ class DriveBridgeNode(Node):
         except OSError:
             pass
 
-    # The socket is served from the spinning thread (no receive thread, so no GIL hand-over
-    # on the 1 kHz path): the spin loop waits at most ``next_wakeup()`` in the executor and
-    # then calls ``service()``, which handles every datagram that has arrived.
-    POLL_S = 0.0002
+    # The socket is served from the spinning thread: the spin loop waits at most
+    # ``next_wakeup()`` in the executor and then calls ``service()``. No receive thread: one
+    # blocked in poll() that woke the executor when a datagram came was measured worse here
+    # (p50 2.3 ms instead of 1.75 ms on a loaded machine): its GIL hand-overs stall the
+    # spinning thread exactly when it is busy.
+    POLL_S = 0.00005         # the wait while a state is due (an executor turn is ~0.12 ms)
+    WAKE_EARLY_S = 0.00015   # wake this long before it is due (the executor oversleeps)
+    DRIFT_NS = 100           # per state: the arrival estimate follows a drive clock that lags
     LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
+    BUDGET = 256             # datagrams read per service() at most: the executor gets its turn
 
     def next_wakeup(self) -> float:
-        return self.POLL_S if self.running else 0.05
+        """How long the executor may sleep before service() must look at the socket: until
+        just before the drive's next state is due (its states come on its own 1 kHz grid,
+        at ``arrival_ns + tick * Ts``), then in short steps until it is there. Polling every
+        0.2 ms instead cost ~10 % of a core and ~0.15 ms per state."""
+        if not self.running:
+            return 0.05
+        if self.arrival_ns is None:
+            return 0.0002
+        due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
+        wait = (due - time.monotonic_ns()) / 1e9 - self.WAKE_EARLY_S
+        return min(max(wait, self.POLL_S), self.sample_time)
 
-    def service(self, budget: int = 20) -> None:
-        """Handle the datagrams that have arrived (at most ``budget``: the executor must
-        get its turn even if the drive floods us)."""
-        for _ in range(budget):
-            if not self.running:
-                return
+    def service(self) -> None:
+        """Read the datagrams that have arrived, check and count each, keep the newest
+        state, and publish it unless the graph is still answering the previous one.
+
+        Only the newest state is ever published: after a stall several wait in the socket,
+        and the older ones are worth nothing to the controllers. And while the controllers
+        flow, one state is in flight at a time: the next is published when the command
+        answering the last one has arrived (or ``HOLD_S`` after it, should an answer get
+        lost). Publishing each state as it came, a graph that fell behind once (a stall, the
+        planner's first window) would keep a queue of deliveries ahead of every new state
+        and stay tens of ms behind at full load; held back, it skips a state and is current
+        again at the next one. The simulated stage follows the same rule: a deadline served
+        late is skipped, never caught up. Held-back states are counted as superseded, and
+        the ticks they stood for as missing commands."""
+        # poll(0) first: an empty socket costs ~2 us instead of ~10 us for a recv that
+        # raises, and this runs after every executor turn (~10 000 times a second)
+        for _ in range(self.BUDGET):
+            if not self.running or not self.poller.poll(0):
+                break
             try:
                 data = self.sock.recv(2048)
-            except BlockingIOError:
-                return
-            except OSError:             # nobody listening yet (ICMP refused): keep trying
-                return
-            self.on_state_packet(data)
+            except OSError:   # nobody listening yet (ICMP refused): keep trying
+                break
+            now = time.monotonic_ns()
+            state = self.accept_state(data, now)
+            if state is not None:
+                if self.pending is not None:
+                    self.stats.superseded_states += 1
+                self.pending = (state, now)
+        if self.pending is not None and not self.in_flight():
+            state, received = self.pending
+            self.pending = None
+            self.publish_state(state, received)
+
+    HOLD_S = 0.005           # a state in flight longer than this no longer holds the next
+
+    def in_flight(self) -> bool:
+        """True while the last state published is still unanswered (and not for long)."""
+        return (self.commands_flowing and self.enabled and self.published is not None
+                and self.last_command_tick < self.published[0]
+                and time.monotonic_ns() - self.published[1] < self.HOLD_S * 1e9)
 
     RESTART_GAP = 100        # states this far behind, their tick behind too: a restarted drive
 
@@ -216,21 +268,24 @@ class DriveBridgeNode(Node):
         self.set_fault(reason)
         self.state_sequence = state.sequence - 1
         self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
+        self.arrival_ns = None
+        self.pending = self.published = None     # the old numbering's: never published
         self.received_ns.clear()
 
-    def on_state_packet(self, data: bytes) -> None:
-        now = time.monotonic_ns()
+    def accept_state(self, data: bytes, now: int):
+        """Check one datagram and take the drive's status from it; the state if it is a new
+        one from the expected drive, else None (bad, stale, or another drive: counted)."""
         try:
             state = proto.parse_state(data)
         except proto.ProtocolError:
             self.stats.bad_packets += 1
-            return
+            return None
         with self.lock:
             if state.sequence <= self.state_sequence:
                 if self.state_sequence - state.sequence <= self.RESTART_GAP \
                         or state.tick >= self.drive_tick:
                     self.stats.stale_states += 1
-                    return
+                    return None
                 self.on_drive_restart(state)
             if self.state_sequence and state.sequence > self.state_sequence + 1:
                 self.stats.lost_states += state.sequence - self.state_sequence - 1
@@ -239,7 +294,7 @@ class DriveBridgeNode(Node):
             if state.drive_id != self.params["expected_drive_id"]:
                 self.set_fault(f"wrong drive: it reports {state.drive_id!r}, expected "
                                f"{self.params['expected_drive_id']!r}")
-                return
+                return None
             self.drive_verified = True
             counting = self.enabled and not self.finished
             if counting and state.command_sequence != self.drive.get("command_sequence") \
@@ -254,11 +309,27 @@ class DriveBridgeNode(Node):
                 wall = time.time_ns()
                 self.origin_ns = (wall // self.sample_ns - state.tick) * self.sample_ns
             self.drive_tick = state.tick
-            self.received_ns[state.tick] = now
-            self.received_ns.pop(state.tick - 1000, None)
+            # the earliest arrival seen, on the drive's tick grid (creeping later by DRIFT_NS
+            # a state, so that it follows the drive's clock either way)
+            offset = now - state.tick * self.sample_ns
+            if self.arrival_ns is None or offset < self.arrival_ns:
+                self.arrival_ns = offset
+            else:
+                self.arrival_ns += self.DRIFT_NS
             if counting and self.first_tick is not None:     # since the first command
                 self.stats.states += 1
                 self.stats.last_ns = now
+        return state
+
+    def publish_state(self, state, received_ns: int) -> None:
+        """Publish a state on /joint_states (stamped on the drive's tick grid), check the
+        following error and the end of the run, and report at the diagnostics rate."""
+        with self.lock:
+            self.published = (state.tick, time.monotonic_ns())
+            self.received_ns[state.tick] = received_ns
+            if len(self.received_ns) > 2000:       # states never answered: forget the old
+                for old in [t for t in self.received_ns if t < state.tick - 1000]:
+                    del self.received_ns[old]
             max_ticks = self.params["max_ticks"]
             just_finished = False
             if max_ticks and self.first_tick is not None and not self.finished \
@@ -267,13 +338,16 @@ class DriveBridgeNode(Node):
             msg = self.state_msg
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
                 self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
-            msg.position = list(state.position)
+            msg.position = state.position
             self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
                                        state.position)
-            msg.velocity = list(state.velocity)
-            msg.effort = [self.params["force_constant"] * c for c in state.current]
+            msg.velocity = state.velocity
+            force_constant = self.params["force_constant"]
+            msg.effort = [force_constant * c for c in state.current]
         self.state_pub.publish(msg)
-        if state.tick % self.diag_every == 0 or just_finished:
+        period = state.tick // self.diag_every
+        if period != self.diag_period or just_finished:
+            self.diag_period = period
             self.publish_diagnostics()
 
     # ------------------------------------------------------------------ ROS side
