@@ -11,7 +11,7 @@ from xy_stage_bringup.conformance import BridgeLink, run_conformance
 from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy, free_udp_port
-from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+from xy_stage_sim.drive_bridge_node import BRIDGE_PARAMETERS, DriveBridgeNode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bag_tools import assert_one_wall_clock_time_base  # noqa: E402
@@ -23,24 +23,25 @@ pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 ERROR = 2
 
 
+# The product defaults throughout: the bridge's and the drive's 200 ms watchdogs, the
+# reference preset at its full speeds.
+TIMEOUT = BRIDGE_PARAMETERS["command_timeout"]["default"]
+assert TIMEOUT == BRIDGE_PARAMETERS["state_timeout"]["default"] == 0.2
+
+
 def start_emulator(port, *extra):
     process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
-                                "--port", str(port), "--duration", "120", *extra],
+                                "--port", str(port), "--duration", "900", *extra],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(1.0)
     assert process.poll() is None, process.communicate()
     return process
 
 
-# Watchdogs of 0.5 s in these tests (the defaults are 0.2 s): this VM stalls for up to
-# ~0.2 s now and then, and a test must not fail on a stall it did not inject.
-TIMEOUT = 0.5
-
-
 @pytest.fixture(scope="module")
 def emulator():
     port = free_udp_port()
-    process = start_emulator(port, "--command-timeout", str(TIMEOUT))
+    process = start_emulator(port)
     yield port
     process.terminate()
     process.communicate(timeout=10)
@@ -74,19 +75,17 @@ def test_bridge_refuses_to_start_unnamed():
         rclpy.shutdown(context=context)
 
 
-def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, make_preset):
-    # 2 s at a quarter of the reference speeds: long enough, and slow enough, that one VM
-    # stall (up to ~0.3 s here) decides neither the result nor a following-error fault
-    preset_path = make_preset(duration=2.0, ramp=0.3, name="two_seconds", speed=0.25)
+def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
+    # the reference circle (10 s, full speed) with every product default, as a user runs
+    # it: `xystage drive-emulator --contour circle` + `xystage run --drive udp://...`
+    preset = load_preset("reference")
     port = free_udp_port()
-    process = start_emulator(port, "--preset", str(preset_path), "--contour", "circle",
-                             "--command-timeout", str(TIMEOUT))
+    process = start_emulator(port, "--contour", "circle")
     try:
-        preset = load_preset(preset_path)
         bridge = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
                                       out=tmp_path / "bridge", mode="realtime", rerun=None,
                                       drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
-                                      drive_timeout=TIMEOUT, progress=False))
+                                      progress=False))
     finally:
         process.terminate()
         process.communicate(timeout=10)
@@ -95,24 +94,34 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path, ma
     lockstep = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
                                     out=tmp_path / "lockstep", rerun=None, progress=False))
     assert bridge["outcome"] == "finished" and sim["outcome"] == "finished", (bridge, sim)
-    assert not bridge["fault"] and not sim["fault"], (bridge["fault"], sim["fault"])
-    assert bridge["realtime"]["missing_commands"] < 0.5 * bridge["realtime"]["ticks"]
+    assert not bridge["fault"], bridge["fault"]
+    rt = bridge["realtime"]
+    assert rt["ticks"] > 9000 and rt["lost_state_packets"] == 0 and rt["bad_packets"] == 0
+    # bounds far above what an idle 2-core machine gives (p50 < 1 ms, < 0.5 % late or
+    # missing: bench/bench_drive.py) and far below the failure this guards against (a
+    # backlog: p50 28-51 ms, 98 % late or missing, a command timeout within a second)
+    assert rt["latency_p50_us"] < 5000 and rt["drive_round_trip_p50_us"] < 5000, rt
+    assert rt["late_or_missing_rate"] < 0.2, rt
     assert_one_wall_clock_time_base(tmp_path / "bridge" / "bag")
-    # real time on this VM is noisy (stalls of up to ~100 ms, and in one process the stage
-    # shares the GIL with every node): the bridge must track no worse than the simulated
-    # stage in real time, and stay near the deterministic lockstep result
+    # the bridge must track like the simulated stage in real time (which shares this
+    # machine's stalls; a faulted one is no yardstick) and stay near the deterministic
+    # lockstep result
     reference = lockstep["ATE_um"]
     print(f"\nATE lockstep {reference:.1f} um, real-time stage {sim['ATE_um']:.1f} um, "
-          f"bridge + emulator {bridge['ATE_um']:.1f} um")
-    assert bridge["ATE_um"] < max(1.5 * sim["ATE_um"], 4.0 * reference + 50.0)
-    assert bridge["ATE_um"] > 0.5 * reference
+          f"bridge + emulator "
+          f"{bridge['ATE_um']:.1f} um; bridge latency p50 {rt['latency_p50_us']:.0f} us, "
+          f"drive round trip p50 {rt['drive_round_trip_p50_us']:.0f} us, late or missing "
+          f"{100 * rt['late_or_missing_rate']:.2f} %")
+    if not sim["fault"]:
+        assert bridge["ATE_um"] < 1.5 * sim["ATE_um"] + 20.0
+    assert 0.5 * reference < bridge["ATE_um"] < 3.0 * reference + 50.0
 
 
 @pytest.fixture
 def link(emulator):
     """Bridge -> fault proxy -> emulator, with a tester playing the controllers, x moving."""
     proxy = UdpFaultProxy(("127.0.0.1", emulator))
-    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}", timeout=TIMEOUT)
+    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}")
     problem = link.enable_and_move(1.0)
     assert problem is None, problem
     yield proxy, link.bridge, link.tester
@@ -195,10 +204,9 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
 
     from xy_stage_bringup.bag import read_messages
 
-    preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run", speed=0.25)
+    preset_path = make_preset(duration=4.0, ramp=0.3, name="fault_run")   # reference speeds
     port = free_udp_port()
-    process = start_emulator(port, "--preset", str(preset_path), "--contour", "star",
-                             "--command-timeout", str(TIMEOUT))
+    process = start_emulator(port, "--preset", str(preset_path), "--contour", "star")
     proxy = UdpFaultProxy(("127.0.0.1", port))
     timer = threading.Timer(2.0, lambda: setattr(proxy.to_drive, "drop", 1.0))   # mid-run
     timer.start()
@@ -206,8 +214,7 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
         summary = run_graph(RunOptions(
             preset=load_preset(preset_path), contour="star", controller="afsmc",
             out=tmp_path / "run", mode="realtime", rerun=None, progress=False,
-            drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator",
-            drive_timeout=TIMEOUT))
+            drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator"))
     finally:
         timer.cancel()
         proxy.close()
@@ -221,7 +228,7 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
 
 def test_late_commands_stop_the_drive(link):
     proxy, bridge, tester = link
-    proxy.to_drive.delay = 0.3               # every answer 300 ticks late: under the 0.5 s
+    proxy.to_drive.delay = 0.15              # every answer 150 ticks late: under the 0.2 s
                                              # timeout, over the 100-tick age limit
     elapsed = time_to_safe_state(tester)
     assert elapsed is not None and "COMMAND_TIMEOUT" in tester.status.message
@@ -246,15 +253,15 @@ def test_following_error_stops_the_drive(link):
 
 def test_a_restarted_drive_faults_and_comes_back_after_reset():
     port = free_udp_port()
-    first = start_emulator(port, "--command-timeout", str(TIMEOUT))
+    first = start_emulator(port)
     second = None
-    link = BridgeLink(f"udp://127.0.0.1:{port}", timeout=TIMEOUT)
+    link = BridgeLink(f"udp://127.0.0.1:{port}")
     try:
         assert link.enable_and_move(1.0) is None
         before = link.bridge.state_sequence
         first.kill()
         first.communicate(timeout=10)
-        second = start_emulator(port, "--command-timeout", str(TIMEOUT))
+        second = start_emulator(port)
         tester = link.tester
         assert tester.spin_for(5.0, lambda: link.bridge.stats.drive_restarts == 1)
         assert tester.spin_for(2.0, lambda: tester.level() == ERROR and tester.at_rest())
