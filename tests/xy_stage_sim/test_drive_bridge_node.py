@@ -123,7 +123,7 @@ def test_states_that_no_controller_answers_are_all_published(rig):
 
 def test_the_executor_sleeps_until_the_next_state_is_due(rig):
     harness, drive, bridge, seen = rig
-    assert bridge.next_wakeup() <= 0.0002                 # no state yet: look often
+    assert bridge.next_wakeup() == bridge.IDLE_POLL_S     # no state yet: look often
     drive.send_states(bridge, [50])
     bridge.service()
     assert bridge.arrival_ns is not None
@@ -132,8 +132,10 @@ def test_the_executor_sleeps_until_the_next_state_is_due(rig):
     wait = bridge.next_wakeup()
     elapsed = (time.monotonic_ns() - now) / 1e9
     assert bridge.sample_time - bridge.WAKE_EARLY_S - elapsed - 1e-6 <= wait <= bridge.sample_time
-    bridge.arrival_ns -= 3 * bridge.sample_ns             # its successor is overdue: look soon
+    bridge.arrival_ns -= bridge.sample_ns                 # its successor is due: look soon
     assert bridge.next_wakeup() == bridge.POLL_S
+    bridge.arrival_ns -= 5 * bridge.sample_ns             # periods overdue: a silent drive
+    assert bridge.next_wakeup() == bridge.IDLE_POLL_S
     drive.send_states(bridge, [51])                       # an arrival later than the estimate
     before = bridge.arrival_ns                            # moves it by DRIFT_NS only
     bridge.service()

@@ -194,6 +194,7 @@ class DriveBridgeNode(Node):
     # (p50 2.3 ms instead of 1.75 ms on a loaded machine): its GIL hand-overs stall the
     # spinning thread exactly when it is busy.
     POLL_S = 0.00005         # the wait while a state is due (an executor turn is ~0.12 ms)
+    IDLE_POLL_S = 0.0002     # ... while none is expected yet, or the drive is silent
     WAKE_EARLY_S = 0.00015   # wake this long before it is due (the executor oversleeps)
     DRIFT_NS = 100           # per state: the arrival estimate follows a drive clock that lags
     LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
@@ -207,10 +208,13 @@ class DriveBridgeNode(Node):
         if not self.running:
             return 0.05
         if self.arrival_ns is None:
-            return 0.0002
+            return self.IDLE_POLL_S
         due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
         wait = (due - time.monotonic_ns()) / 1e9 - self.WAKE_EARLY_S
-        return min(max(wait, self.POLL_S), self.sample_time)
+        if wait > self.POLL_S:
+            return min(wait, self.sample_time)
+        # due: look in short steps, unless it is periods overdue (a drive gone silent)
+        return self.POLL_S if wait > -2 * self.sample_time else self.IDLE_POLL_S
 
     def service(self) -> None:
         """Read the datagrams that have arrived, check and count each, keep the newest
