@@ -74,6 +74,8 @@ class BridgeStats:
         window = slice(-1000, None) if live else slice(None)
         rtt = np.array(self.round_trips_us[window], dtype=float)
         lat = np.array(self.latencies_ns[window], dtype=float) / 1e3
+        rtt_p50, rtt_p99 = np.percentile(rtt, (50, 99)) if rtt.size else (None, None)
+        lat_p50, lat_p99 = np.percentile(lat, (50, 99)) if lat.size else (None, None)
         wall = max(self.last_ns - self.started_ns, 1) / 1e9
         misses = self.drive_misses - (self.misses_at_start or 0)
         return {"ticks": self.states, "tick_rate_hz": self.states / wall if self.states else 0.0,
@@ -87,11 +89,14 @@ class BridgeStats:
                 "stale_packets": self.stale_states,
                 "superseded_states": self.superseded_states,
                 "drive_restarts": self.drive_restarts,
-                "latency_p50_us": float(np.percentile(lat, 50)) if lat.size else None,
-                "latency_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
+                "latency_p50_us": _float(lat_p50), "latency_p99_us": _float(lat_p99),
                 "latency_max_us": float(lat.max()) if lat.size else None,
-                "drive_round_trip_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
-                "drive_round_trip_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None}
+                "drive_round_trip_p50_us": _float(rtt_p50),
+                "drive_round_trip_p99_us": _float(rtt_p99)}
+
+
+def _float(value):
+    return None if value is None else float(value)
 
 
 class DriveBridgeNode(Node):
@@ -230,8 +235,8 @@ class DriveBridgeNode(Node):
         again at the next one. The simulated stage follows the same rule: a deadline served
         late is skipped, never caught up. Held-back states are counted as superseded, and
         the ticks they stood for as missing commands."""
-        # poll(0) first: an empty socket costs ~2 us instead of ~10 us for a recv that
-        # raises, and this runs after every executor turn (~10 000 times a second)
+        # poll(0) first: this runs after every executor turn (10-20 a tick), and an empty
+        # socket costs ~2 us instead of ~10 us for a recv that raises
         for _ in range(self.BUDGET):
             if not self.running or not self.poller.poll(0):
                 break
@@ -364,8 +369,8 @@ class DriveBridgeNode(Node):
     def check_following_error(self, wire_tick: int, position) -> None:
         limit = self.params["following_error_limit"]
         setpoint = self.setpoints.get(wire_tick)
-        if limit <= 0 or setpoint is None or not self.enabled:
-            return
+        if limit <= 0 or setpoint is None or not self.enabled or self.bridge_fault:
+            return                       # (in fault already: nothing is forwarded anyway)
         for axis, ref, x in zip(topics.AXES, setpoint, position):
             if abs(ref - x) > limit:
                 self.set_fault(f"following error on axis {axis}: {(ref - x) * 1e3:.3f} mm > "
