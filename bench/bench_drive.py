@@ -1,16 +1,24 @@
-"""Benchmark of the networked drive (issue: drive bridge), side by side in one run.
+"""Benchmark of the networked drive (issue: drive bridge timing), side by side in one run.
 
-    .venv/bin/python bench/bench_drive.py
+    .venv/bin/python bench/bench_drive.py [--contours star,circle,four_leaf,window]
+        [--laws sgn,sat,afsmc] [--no-faults] [--json FILE]
 
-1. The full 10 s star (AFSMC, reference plant) through the bridge to the drive emulator
-   (a separate process), next to the simulated stage in real time and the no-ROS baseline:
-   tick rate, deadline misses, command latency through the graph, the drive's own
-   round trip (state sent -> its command received), ATE.
+1. Every contour x law of the reference preset, product defaults (200 ms watchdogs, full
+   speed), in real time: through the bridge to the drive emulator (a separate process, as
+   ``xystage drive-emulator --contour C`` + ``xystage run --drive udp://...``), and right
+   after it the simulated stage in real time, each pair after 2 s of a bare Python 1 kHz
+   loop (absolute deadlines, time.sleep until the deadline) as the floor of what the
+   machine's scheduler allows at that moment. Reported per run: fault, the drive's round
+   trip (state sent -> its command received, measured by the drive), command latency
+   through the graph, late-or-missing commands, deadline misses, ATE; then a table of the
+   ratios bridge / simulated stage and the targets.
 2. Fault injection through a UDP proxy (bridge <-> proxy <-> emulator), each fault from
    steady motion: the time until an ERROR on /diagnostics and both axes at rest.
 """
 from __future__ import annotations
 
+import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -24,43 +32,114 @@ from bench_graph import deadline_loop_baseline  # noqa: E402
 
 from xy_stage_bringup.ros_env import isolate  # noqa: E402
 
+CONTOURS = ("star", "circle", "four_leaf", "window")
+LAWS = ("sgn", "sat", "afsmc")
+# the targets of the issue
+RTT_P50_US, RTT_P99_US, LATE_RATE, ATE_RATIO = 1000.0, 5000.0, 0.005, 1.25
 
-def contour_runs(work: Path) -> list[str]:
+
+def start_emulator(port: int, contour: str) -> subprocess.Popen:
+    process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
+                                "--port", str(port), "--contour", contour, "--duration", "120"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    if process.poll() is not None:
+        raise RuntimeError(f"drive emulator did not start: {process.communicate()[1].strip()}")
+    return process
+
+
+def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
     from xy_stage_bringup.graph import RunOptions, run_graph
     from xy_stage_bringup.presets import load_preset
     from xy_stage_bringup.udp_fault_proxy import free_udp_port
-    preset = load_preset("reference")
-    port = free_udp_port()
-    emulator = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
-                                 "--port", str(port), "--duration", "60"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)
-    lines = []
+    emulator = None
+    if drive == "udp":
+        port = free_udp_port()
+        emulator = start_emulator(port, contour)
+        drive = f"udp://127.0.0.1:{port}"
     try:
-        for label, drive in (("bridge + emulator", f"udp://127.0.0.1:{port}"),
-                             ("simulated stage  ", "sim")):
-            s = run_graph(RunOptions(preset=preset, contour="star", controller="afsmc",
-                                     out=work / label.strip().replace(" ", "_"), mode="realtime",
-                                     rerun=None, progress=False, drive=drive,
-                                     drive_id="xy-emulator"))
-            rt = s["realtime"]
-            extra = ""
-            if rt.get("drive_round_trip_p50_us") is not None:
-                extra = (f", drive round trip p50 {rt['drive_round_trip_p50_us']:.0f} us "
-                         f"p99 {rt['drive_round_trip_p99_us']:.0f} us, lost states "
-                         f"{rt['lost_state_packets']}")
-            lines.append(f"{label}: {s['outcome']}, {rt['tick_rate_hz']:.1f} Hz, deadline misses "
-                         f"{100 * rt['deadline_miss_rate']:.2f} %, late/missing "
-                         f"{100 * rt['late_or_missing_rate']:.2f} %, command latency p50 "
-                         f"{rt['latency_p50_us']:.0f} us p99 {rt['latency_p99_us']:.0f} us"
-                         f"{extra}, ATE {s['ATE_um']:.1f} um")
+        s = run_graph(RunOptions(preset=load_preset("reference"), contour=contour,
+                                 controller=law, out=work / f"{contour}-{law}-{drive[:3]}",
+                                 mode="realtime", rerun=None, progress=False, drive=drive,
+                                 drive_id="xy-emulator"))
     finally:
-        emulator.terminate()
-        emulator.communicate(timeout=10)
-    b = deadline_loop_baseline(5.0)
-    lines.append(f"baseline (no ROS) : miss rate {100 * b['deadline_miss_rate']:.2f} %, wake-up p99 "
-                 f"{b['wake_p99_us']:.0f} us")
-    return lines
+        if emulator is not None:
+            emulator.terminate()
+            emulator.communicate(timeout=10)
+    rt = s["realtime"] or {}
+    return {"outcome": s["outcome"], "fault": s["fault"], "ATE_um": s.get("ATE_um"),
+            **{k: rt.get(k) for k in ("tick_rate_hz", "deadline_miss_rate", "late_or_missing_rate",
+                                      "latency_p50_us", "latency_p99_us",
+                                      "drive_round_trip_p50_us", "drive_round_trip_p99_us",
+                                      "superseded_states", "lost_state_packets")}}
+
+
+def contour_matrix(work: Path, contours, laws) -> list[dict]:
+    rows = []
+    for contour in contours:
+        for law in laws:
+            floor = deadline_loop_baseline(2.0)
+            bridge = one_run(work, contour, law, "udp")
+            sim = one_run(work, contour, law, "sim")
+            rows.append({"contour": contour, "law": law, "floor": floor, "bridge": bridge,
+                         "sim": sim})
+            print(f"  {contour:<9} {law:<5}: " + run_line("bridge", bridge) + "; "
+                  + run_line("sim", sim) + f"; floor miss {100 * floor['deadline_miss_rate']:.2f} %",
+                  flush=True)
+    return rows
+
+
+def _f(value, scale=1.0, digits=0, none="-") -> str:
+    return none if value is None else f"{value * scale:.{digits}f}"
+
+
+def run_line(label: str, r: dict) -> str:
+    fault = f" FAULT {r['fault']}" if r["fault"] else ""
+    rtt = ""
+    if r.get("drive_round_trip_p50_us") is not None:
+        rtt = (f" rtt {_f(r['drive_round_trip_p50_us'], 1e-3, 2)}/"
+               f"{_f(r['drive_round_trip_p99_us'], 1e-3, 2)} ms")
+    return (f"{label}{fault}{rtt} latency {_f(r['latency_p50_us'], 1e-3, 2)}/"
+            f"{_f(r['latency_p99_us'], 1e-3, 2)} ms late/missing "
+            f"{_f(r['late_or_missing_rate'], 100, 2)} % ATE {_f(r['ATE_um'], 1, 1)} um")
+
+
+def verdict(row: dict) -> list[str]:
+    """The targets this bridge run misses (empty: all met)."""
+    b, sim = row["bridge"], row["sim"]
+    misses = []
+    if b["fault"] or b["outcome"] != "finished":
+        misses.append("fault")
+    if (b["drive_round_trip_p50_us"] or 1e9) > RTT_P50_US:
+        misses.append("rtt p50")
+    if (b["drive_round_trip_p99_us"] or 1e9) > RTT_P99_US:
+        misses.append("rtt p99")
+    if (b["late_or_missing_rate"] or 1.0) > LATE_RATE:
+        misses.append("late")
+    if b["ATE_um"] is None or sim["ATE_um"] is None or b["ATE_um"] > ATE_RATIO * sim["ATE_um"]:
+        misses.append("ATE")
+    return misses
+
+
+def table(rows: list[dict]) -> str:
+    """A markdown table: absolute numbers of the bridge, its ratios to the simulated stage."""
+    head = ("| contour | law | fault | rtt p50 / p99 [ms] | latency p50 / p99 [ms] bridge (sim) | "
+            "late+missing [%] bridge (sim) | ATE [um] bridge / sim = ratio | "
+            "floor misses [%] | targets missed |")
+    lines = [head, "|" + "---|" * 9]
+    for row in rows:
+        b, s, floor = row["bridge"], row["sim"], row["floor"]
+        ratio = (b["ATE_um"] / s["ATE_um"]) if b["ATE_um"] and s["ATE_um"] else None
+        lines.append(
+            f"| {row['contour']} | {row['law']} | {'yes' if b['fault'] else 'no'}"
+            f"{' (sim: yes)' if s['fault'] else ''} | "
+            f"{_f(b['drive_round_trip_p50_us'], 1e-3, 2)} / {_f(b['drive_round_trip_p99_us'], 1e-3, 2)} | "
+            f"{_f(b['latency_p50_us'], 1e-3, 2)} / {_f(b['latency_p99_us'], 1e-3, 2)} "
+            f"({_f(s['latency_p50_us'], 1e-3, 2)} / {_f(s['latency_p99_us'], 1e-3, 2)}) | "
+            f"{_f(b['late_or_missing_rate'], 100, 2)} ({_f(s['late_or_missing_rate'], 100, 2)}) | "
+            f"{_f(b['ATE_um'], 1, 1)} / {_f(s['ATE_um'], 1, 1)} = {_f(ratio, 1, 2)} | "
+            f"{_f(floor['deadline_miss_rate'], 100, 2)} | {', '.join(verdict(row)) or 'none'} |")
+    return "\n".join(lines)
 
 
 def fault_injection() -> list[str]:
@@ -136,16 +215,39 @@ def fault_injection() -> list[str]:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--contours", default=",".join(CONTOURS))
+    parser.add_argument("--laws", default=",".join(LAWS))
+    parser.add_argument("--no-faults", action="store_true", help="skip the fault injection")
+    parser.add_argument("--json", default=None, help="write every number here too")
+    args = parser.parse_args()
     isolate()
+    contours, laws = args.contours.split(","), args.laws.split(",")
+    print(f"machine: {os.cpu_count()} cores (nproc), load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("reference preset, product defaults, real time at 1 kHz, one process for the graph:")
     work = Path(tempfile.mkdtemp(prefix="xystage-drive-bench-"))
+    started = time.monotonic()
     try:
-        lines = contour_runs(work)
+        rows = contour_matrix(work, contours, laws)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print("10 s star, AFSMC, real time at 1 kHz, one process for the graph:")
-    print("\n".join("  " + line for line in lines))
-    print("fault injection (from steady motion at 1 A on x):")
-    print("\n".join("  " + line for line in fault_injection()))
+    print(f"\n{len(rows)} pairs in {time.monotonic() - started:.0f} s; targets: rtt p50 <= "
+          f"{RTT_P50_US / 1e3:g} ms, p99 <= {RTT_P99_US / 1e3:g} ms, late+missing <= "
+          f"{100 * LATE_RATE:g} %, ATE <= {ATE_RATIO:g} x the simulated stage; load average now "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print(table(rows))
+    met = sum(not verdict(r) for r in rows)
+    faults = sum(bool(r["bridge"]["fault"]) for r in rows)
+    print(f"\nbridge runs meeting every target: {met}/{len(rows)}; bridge runs with a fault: "
+          f"{faults}/{len(rows)}; simulated-stage runs with a fault: "
+          f"{sum(bool(r['sim']['fault']) for r in rows)}/{len(rows)}")
+    if args.json:
+        from xy_stage_bringup.files import write_json_atomic
+        write_json_atomic(Path(args.json), rows)
+    if not args.no_faults:
+        print("\nfault injection (from steady motion at 1 A on x):")
+        print("\n".join("  " + line for line in fault_injection()))
 
 
 if __name__ == "__main__":
