@@ -87,6 +87,17 @@ def watch_schema(node, schema: dict, on_change) -> None:
     node.add_on_set_parameters_callback(callback)
 
 
+def freeze_heap() -> None:
+    """Call once before real-time work: every object alive now (modules, nodes, compiled
+    kernels: ~140 000 in a graph process) is moved out of the garbage collector's reach.
+    A full collection over them stops the process for 20-80 ms, two or three times in a
+    10 s run (as many 1 kHz ticks missed); with them frozen it takes ~0.1 ms. Objects made
+    later are collected as usual."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
 def spin_and_service(executor, nodes, timeout: float = 0.05) -> None:
     """One executor turn, then the real-time service of the nodes that have one.
 
@@ -123,6 +134,7 @@ def spin_node(node_class, args=None) -> None:
         node = node_class()
         executor = EventsExecutor()
         executor.add_node(node)
+        freeze_heap()
         while rclpy.ok() and not stopping:
             spin_and_service(executor, [node])
     except KeyboardInterrupt:

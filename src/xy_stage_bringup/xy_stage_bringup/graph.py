@@ -317,6 +317,8 @@ def run_graph(opts: RunOptions) -> dict:
     try:
         graph = Graph(opts, params_file, bag_path, sink, interrupted)
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
+        from stage_contract.ros import freeze_heap
+        freeze_heap()                  # no full garbage collection of the start-up heap mid-run
         graph.enable()
         if graph.deferred:
             graph.start_planner()

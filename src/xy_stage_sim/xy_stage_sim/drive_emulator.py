@@ -7,6 +7,7 @@ itself when the host goes silent. Start it with ``xystage drive-emulator --port 
 """
 from __future__ import annotations
 
+import gc
 import select
 import socket
 import time
@@ -170,6 +171,8 @@ class DriveEmulator:
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Tick until ``duration`` seconds have passed or ``stop()`` is true."""
+        gc.collect()
+        gc.freeze()      # the start-up heap out of the collector's reach: no 10-20 ms pauses
         origin = time.monotonic_ns() + self.period_ns
         k = 0
         end = None if duration is None else origin + int(duration * 1e9)
