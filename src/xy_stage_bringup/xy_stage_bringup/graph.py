@@ -554,6 +554,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         graph.start(bag_path, sink)
         sink = None                                  # the recorder closes it
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
+        from stage_contract.ros import freeze_heap
+        freeze_heap()                  # no full garbage collection of the start-up heap mid-run
         graph.enable()
         if graph.deferred:
             graph.start_planner()

@@ -7,6 +7,7 @@ itself when the host goes silent. Start it with ``xystage drive-emulator --port 
 """
 from __future__ import annotations
 
+import gc
 import select
 import socket
 import time
@@ -39,6 +40,8 @@ class DriveEmulator:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
+        self.poller = select.poll()
+        self.poller.register(self.sock, select.POLLIN)
         self.address = self.sock.getsockname()
         self.host_address = None
         self.awaiting_hello = True
@@ -120,10 +123,11 @@ class DriveEmulator:
         self.current = current
 
     def drain(self) -> None:
-        while True:
+        """Handle every command that has arrived (the newest valid one is applied next)."""
+        while self.poller.poll(0):     # ~2 us when empty; a recv that raises costs ~10 us
             try:
                 data, sender = self.sock.recvfrom(2048)
-            except BlockingIOError:
+            except OSError:            # the host's port is gone (ICMP): nothing to read
                 return
             self.on_datagram(data, sender, time.monotonic_ns())
 
@@ -171,6 +175,8 @@ class DriveEmulator:
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Tick until ``duration`` seconds have passed or ``stop()`` is true."""
+        gc.collect()
+        gc.freeze()      # the start-up heap out of the collector's reach: no 10-20 ms pauses
         origin = time.monotonic_ns() + self.period_ns
         k = 0
         end = None if duration is None else origin + int(duration * 1e9)
