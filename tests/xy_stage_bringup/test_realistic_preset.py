@@ -1,5 +1,5 @@
 """The `realistic` preset: `tuned` measured as a real stage is (0.1 um encoders, a few nm of
-seeded position noise), every law on the observer (docs/presets-sensing-draft.md).
+seeded position noise), every law on the observer (docs/sensing.md).
 Targets of the issue on the batch engine: AFSMC mean ATE <= 2 um, TV <= 500 A/s per contour."""
 import dataclasses
 

@@ -19,7 +19,7 @@ with eta_D = D + eta. ``sat_phi`` is FSMC-sat with the boundary layer of AFSMC's
 switch: where psi has its slope at s = 0 equal to eta_D / Phi (the tuned presets: b = 0,
 ZO width Phi, slope 4/Phi), sat_phi is the linear part of AFSMC's switch without its
 adaptation, so a comparison with it shows what the adaptive switch adds over a boundary
-layer of the same width (docs/presets-sensing-draft.md).
+layer of the same width (docs/sensing.md).
 
 ``pid_ff`` is the industrial baseline, a servo drive's position mode: a P position loop,
 a PI velocity loop, velocity and acceleration feed-forward from the reference, the same

@@ -2,7 +2,7 @@
 # that: read in SI the masses are 3 g, the Stribeck velocities 10 m/s and 5 m/s, the
 # switching gain eta_Delta = 1 m/s^2 moves 3 mN, and the stage never breaks away from
 # its 0.24 N of static friction. README.md ("Presets") lists every literal reading.
-# The laws beyond the paper (docs/presets-sensing-draft.md) take the rules of reference.yaml
+# The laws beyond the paper (docs/sensing.md) take the rules of reference.yaml
 # on these literal numbers (SI: Kt/M = 0.96 / 0.003 = 320 m/s^2/A); they are not the paper's.
 /**:
   ros__parameters:
@@ -78,7 +78,7 @@
     use_error_in_equivalent: true   # k1 e in Eq. 14/18 as printed
     projection_printed: true        # Eq. 22-25 as printed (Eq. 25 with the wrong sign)
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 1.0                 # sat_phi: the paper's ZO width w [m/s, as printed]
     position_bandwidth: 10.0                # pid_ff: w_p = k1 [rad/s]
     velocity_bandwidth: 40.0                # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)
@@ -119,7 +119,7 @@
     use_error_in_equivalent: true
     projection_printed: true
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 1.0                 # sat_phi: as x
     position_bandwidth: 10.0                # pid_ff: w_p = k1 [rad/s]
     velocity_bandwidth: 40.0                # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)

@@ -3,7 +3,7 @@
 # (seeded) position noise, and every law takes position and velocity from an
 # extended-state observer on the nominal model (Kt/M, B/M) instead of the backward
 # difference. Every value that differs from tuned.yaml carries a "realistic:" comment;
-# docs/presets-sensing-draft.md derives each one and shows what they change.
+# docs/sensing.md derives each one and shows what they change.
 # How each law is tuned (all on the same stage, timing, current limit and observer):
 #   sgn, sat   tuned's constants, the reference's switch (sat: Delta = 0.05 mm/s);
 #   sat_phi    sat with AFSMC's boundary layer Phi = eta_D Ts (the fair sat);
@@ -12,7 +12,7 @@
 #   afsmc      tuned.yaml's design, unchanged.
 # The observer (every law): a triple pole at w_o = 3 k1 = 300 rad/s, three times the
 # sliding dynamics it serves (the usual ESO rule w_o = 3-10 w_c, at its low end because
-# the encoder's quantisation noise grows with w_o: docs/presets-sensing-draft.md).
+# the encoder's quantisation noise grows with w_o: docs/sensing.md).
 # Symbols: Ts = 1 ms, eta_D = D + eta (x: 781, y: 965.29 mm/s^2),
 # Phi = eta_D Ts (x: 0.781, y: 0.96529 mm/s) the boundary layer of the fuzzy switch.
 /**:
@@ -106,7 +106,7 @@
     use_error_in_equivalent: false  # k1 e' in Eq. 14/18 (as Eq. 33 has it)
     projection_printed: false       # Euclidean projection, Eq. 25's sign corrected
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 0.781       # sat_phi: Phi = eta_D Ts, AFSMC's boundary layer (= psi_zero_width)
     position_bandwidth: 100.0       # pid_ff: w_p = k1 = 0.1/Ts, the surface's time scale [rad/s]
     velocity_bandwidth: 400.0       # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)
@@ -147,7 +147,7 @@
     use_error_in_equivalent: false
     projection_printed: false
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 0.9652857142857143  # sat_phi: Phi = eta_D Ts (= psi_zero_width)
     position_bandwidth: 100.0       # pid_ff: as x
     velocity_bandwidth: 400.0

@@ -2,7 +2,7 @@
 # ROS 2 parameter file: `--ros-args --params-file config/reference.yaml` loads it on the
 # nodes; `xystage batch --preset reference` runs it without ROS. SI units unless noted.
 # Every correction is a parameter; README.md ("Presets") explains each one.
-# The laws beyond the paper (docs/presets-sensing-draft.md): sat_phi is FSMC-sat with
+# The laws beyond the paper (docs/sensing.md): sat_phi is FSMC-sat with
 # AFSMC's boundary layer (here the paper's ZO width, 1 mm/s: AFSMC's switch has a dead zone,
 # not a linear layer); pid_ff is a servo drive's position mode with gains from bandwidths on
 # the sliding laws' time scale (w_p = k1, w_v = 4 w_p, w_i = w_v / 4); no estimator (the
@@ -81,7 +81,7 @@
     use_error_in_equivalent: false  # k1 e' in Eq. 14/18 (as Eq. 33 has it)
     projection_printed: false       # Euclidean projection, Eq. 25's sign corrected
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 1.0                 # sat_phi: the paper's ZO width w [mm/s] (no linear layer in AFSMC here)
     position_bandwidth: 10.0                # pid_ff: w_p = k1: the surface's time scale [rad/s]
     velocity_bandwidth: 40.0                # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)
@@ -122,7 +122,7 @@
     use_error_in_equivalent: false
     projection_printed: false
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 1.0                 # sat_phi: as x
     position_bandwidth: 10.0                # pid_ff: w_p = k1 [rad/s]
     velocity_bandwidth: 40.0                # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)

@@ -6,7 +6,7 @@
 # bench/tune_ablation.py measures each one alone and cumulatively. FSMC-sgn and FSMC-sat
 # (`xystage batch --preset tuned`) share every constant below except the switching term, so
 # they run at the same k1, current limit, universes and adaptation rates. How each law is
-# tuned (docs/presets-sensing-draft.md): sgn and sat keep the reference's switch (Delta =
+# tuned (docs/sensing.md): sgn and sat keep the reference's switch (Delta =
 # 0.05 mm/s: a 1 kHz bang-bang law); sat_phi is sat with AFSMC's boundary layer Phi, the
 # fair sat; pid_ff is a servo drive's position mode on the same time scale (w_p = k1,
 # w_v = 4 w_p, w_i = w_v / 4) with acceleration feed-forward through the nominal Kt/M.
@@ -97,7 +97,7 @@
     use_error_in_equivalent: false  # k1 e' in Eq. 14/18 (as Eq. 33 has it)
     projection_printed: false       # Euclidean projection, Eq. 25's sign corrected
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 0.781       # sat_phi: Phi = eta_D Ts, AFSMC's boundary layer (= psi_zero_width)
     position_bandwidth: 100.0       # pid_ff: w_p = k1 = 0.1/Ts, the surface's time scale [rad/s]
     velocity_bandwidth: 400.0       # pid_ff: w_v = 4 w_p (a cascade's inner loop 4x faster)
@@ -138,7 +138,7 @@
     use_error_in_equivalent: false
     projection_printed: false
     current_limit: 10.0
-    # -- the other laws and the estimator (docs/presets-sensing-draft.md) --
+    # -- the other laws and the estimator (docs/sensing.md) --
     phi_boundary_layer: 0.9652857142857143  # sat_phi: Phi = eta_D Ts (= psi_zero_width)
     position_bandwidth: 100.0       # pid_ff: as x
     velocity_bandwidth: 400.0

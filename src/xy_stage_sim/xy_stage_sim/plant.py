@@ -25,7 +25,7 @@ interpolated linearly) and sticks until |Kt i_q - F_L + F_ext| > F_S.
 State vector of one axis (float64[5]): position x [m], velocity v [m/s],
 current i_q [A], PI integral z [A s], stuck flag (1.0 stuck, 0.0 sliding).
 
-Sensing (``measure``, design.md §5.7 and docs/presets-sensing-draft.md): what the drive
+Sensing (``measure``, design.md §5.7 and docs/sensing.md): what the drive
 reports at sampling instant t_k, per axis::
 
     r_k = Q(x(t_k) + sigma n_k)           raw reading: white noise, then the encoder
