@@ -79,3 +79,14 @@ def test_paper_preset_never_breaks_away():
             position = result.column(axis)
             assert np.all(position == position[0]), (result.contour, result.controller)
         assert result.metrics["ATE_um"] > 1000.0
+
+
+def test_every_contour_is_checked_before_the_first_case(make_preset):
+    from xy_stage_bringup.presets import PresetError
+    path = make_preset()
+    path.write_text(path.read_text().replace("    window_side: ", "    window_side: 0.4 #"))
+    preset = load_preset(path)
+    done = []
+    with pytest.raises(PresetError, match="contour window spans x = -200.000 .. 200.000 mm"):
+        run_batch(preset, ("star", "window"), ("sgn",), progress=lambda *a: done.append(a))
+    assert done == []                               # star did not run first

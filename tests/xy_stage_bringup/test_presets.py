@@ -1,5 +1,6 @@
 """Presets: both files load, the reference preset follows DESIGN §5, bad files fail clearly."""
 import math
+import re
 import textwrap
 
 import pytest
@@ -123,3 +124,134 @@ def test_overrides_are_validated():
         preset.controller("x", "pid")
     with pytest.raises(PresetError, match="contour must be one of"):
         preset.contour("triangle")
+
+
+# --- keys given twice, values typed as ROS types them ---------------------------------------
+
+@pytest.mark.parametrize("body, message", [
+    ("/planner:\n  ros__parameters:\n    duration: 5.0\n    ramp_time: 0.1\n    duration: 6.0\n",
+     "line 5: key 'duration' is given twice (first on line 3); ROS would silently take the last"),
+    ("/stage:\n  ros__parameters:\n    x:\n      mass: 3.0\n    x:\n      viscous: 1.0\n",
+     "line 5: key 'x' is given twice (first on line 3)"),
+    ("/stage:\n  ros__parameters:\n    x:\n      mass: 3.0\n    x.mass: 2.0\n",
+     "/stage: parameter 'x.mass' is given twice (nested and dotted)"),
+    ("/planner:\n  ros__parameters:\n    duration: 5.0\nplanner:\n  ros__parameters:\n"
+     "    duration: 6.0\n", "node /planner is given twice ('planner')"),
+    ("/x/controller:\n  ros__parameters:\n    k1:\n", "line 3: 'k1' has no value"),
+    ("/x/controller:\n  ros__parameters:\n    k1: &gain 10.0\n    eta: *gain\n",
+     "line 4: an alias (*name); ROS does not support aliases"),
+    ("/stage: &s\n  ros__parameters:\n    x: *s\n", "line 3: an alias (*name)"),
+])
+def test_a_key_given_twice_or_without_a_value_is_refused(tmp_path, body, message):
+    path = write(tmp_path, body)
+    with pytest.raises(PresetError) as info:
+        load_preset(path)
+    assert str(info.value) == f"{path}: {message}" or str(info.value).startswith(
+        f"{path}: {message}")
+
+
+# What rcl_yaml_param_parser made of each text, seen through rclpy (Jazzy) on this machine:
+# a node started with --params-file and automatically_declare_parameters_from_overrides.
+ROS_READS = [
+    ("1e-7", 1e-7), ("1.0e-7", 1e-7), ("1E5", 1e5), (".5", 0.5), ("-.5e3", -500.0),
+    ("+.5", 0.5), ("5.e3", 5000.0), ("1.", 1.0), ("0.", 0.0), ("1e+7", 1e7), ("00.5", 0.5),
+    ("08", 8.0), ("0x1p3", 8.0), ("0x.8", 0.5), ("-0.0", -0.0), ("1e308", 1e308),
+    ("2.2250738585072014e-308", 2.2250738585072014e-308), ("0x1p-1070", 8e-323),
+    ("0e-999", 0.0), (".inf", math.inf), ("-.Inf", -math.inf), ("inf", math.inf),
+    ("INFINITY", math.inf), ("9223372036854775808", 9.223372036854775808e18),
+    ("5", 5), ("+5", 5), ("-0", 0), ("00", 0), ("010", 8), ("-010", -8), ("077", 63),
+    ("0x10", 16), ("0X1A", 26), ("-0x10", -16), ("-9223372036854775808", -2 ** 63),
+    ("yes", True), ("On", True), ("y", True), ("TRUE", True), ("off", False), ("No", False),
+    ("n", False),
+    ("1_000", "1_000"), ("0o17", "0o17"), ("0b11", "0b11"), ("1e", "1e"), ("12e", "12e"),
+    (".e5", ".e5"), ("-.", "-."), ("0x", "0x"), ("1:30", "1:30"), ("1,5", "1,5"),
+    ("~", "~"), ("null", "null"), ("1e400", "1e400"), ("1.8e308", "1.8e308"),
+    ("1e-310", "1e-310"), ("1.0e-400", "1.0e-400"), ("0x1p-1075", "0x1p-1075"),
+    ("+.nan", "+.nan"),
+]
+
+
+@pytest.mark.parametrize("text, expected", ROS_READS)
+def test_plain_scalars_are_typed_as_ros_types_them(text, expected):
+    from xy_stage_bringup.presets import ros_scalar
+    value = ros_scalar(text, quoted=False)
+    assert type(value) is type(expected) and value == expected
+    assert math.copysign(1.0, value) == math.copysign(1.0, expected) if expected == 0.0 \
+        and isinstance(expected, float) else True
+    assert ros_scalar(text, quoted=True) == text           # quoted: always a string
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("1e999999999", "1e999999999"), ("1e-999999999", "1e-999999999"),
+    ("0x1p-99999999", "0x1p-99999999"), ("0.0e-999999999", 0.0)])
+def test_huge_exponents_are_typed_at_once(text, expected):
+    """As strtod: out of range is a string, an exact zero a double; without building the
+    exact value of 10**999999999 (that would take for ever)."""
+    from xy_stage_bringup.presets import ros_scalar
+    assert ros_scalar(text, quoted=False) == expected
+
+
+@pytest.mark.parametrize("text", [".nan", "NaN", "nan(123)", "-nan"])
+def test_nan_texts_are_doubles_as_in_ros(text):
+    from xy_stage_bringup.presets import ros_scalar
+    assert math.isnan(ros_scalar(text, quoted=False))
+
+
+def test_a_double_in_scientific_notation_loads_as_ros_reads_it(tmp_path):
+    path = write(tmp_path, """\
+        /stage:
+          ros__parameters:
+            x:
+              encoder_resolution: 1e-7
+              mass: 3E0
+        /planner:
+          ros__parameters:
+            ramp_time: .25
+    """)
+    preset = load_preset(path)
+    assert preset.nodes["/stage"]["x.encoder_resolution"] == 1e-7
+    assert preset.nodes["/stage"]["x.mass"] == 3.0
+    assert preset.nodes["/planner"]["ramp_time"] == 0.25
+
+
+@pytest.mark.parametrize("body, message", [
+    ("/stage:\n  ros__parameters:\n    substeps: 1_0\n", "expects a integer, got string '1_0'"),
+    ("/stage:\n  ros__parameters:\n    joint_names: [x, y]\n", "expects a string array"),
+])
+def test_values_ros_would_not_take_are_refused(tmp_path, body, message):
+    """YAML 1.1 (PyYAML) reads 1_0 as 10 and [x, y] as two strings; ROS reads a string and
+    [string, bool]: the node would refuse them, so the preset does too."""
+    path = write(tmp_path, body)
+    with pytest.raises(PresetError, match=re.escape(message)):
+        load_preset(path)
+
+
+# --- a contour must stay inside the travel -------------------------------------------------
+
+@pytest.mark.parametrize("contour", ["star", "circle", "four_leaf", "window"])
+def test_contour_bounds_are_those_of_the_sampled_path(contour):
+    import numpy as np
+    from xy_stage_bringup.presets import contour_bounds
+    path = load_preset("reference").contour(contour)
+    points = path.sample(np.linspace(0.0, path.duration, 200_001))[:, :2]
+    for (low, high), column in zip(contour_bounds(path), points.T):
+        assert low == pytest.approx(column.min(), abs=1e-9)
+        assert high == pytest.approx(column.max(), abs=1e-9)
+
+
+@pytest.mark.parametrize("change, axis, span", [
+    ("    offset_x: 0.0", "x", "x = -185.000 .. -135.000 mm"),
+    ("    offset_y: 0.0", "y", "y = -185.000 .. -135.000 mm")])
+def test_a_contour_that_leaves_the_travel_is_refused(tmp_path, change, axis, span):
+    text = load_preset("reference").path.read_text()
+    path = tmp_path / "shifted.yaml"
+    assert text.count(change) == 1
+    path.write_text(text.replace(change, change.replace("0.0", "-0.16")))
+    preset = load_preset(path)              # the file itself is valid: -0.16 is in [-1, 1]
+    with pytest.raises(PresetError) as info:
+        preset.contour("circle")            # radius 25 mm about -160 mm
+    assert str(info.value).startswith(f"{path}: contour circle spans {span}, outside the "
+                                      f"travel of axis {axis}")
+    assert preset.contour("circle", within_travel=False).name == "circle"   # for analysis
+    unshifted = load_preset("reference")
+    assert unshifted.contour("circle").name == "circle"

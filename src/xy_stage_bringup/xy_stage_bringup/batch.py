@@ -131,7 +131,12 @@ def run_case(preset: Preset, contour: str, controller: str,
 
 def run_batch(preset: Preset, contours=CONTOUR_NAMES, controllers=CONTROLLER_NAMES,
               progress=None) -> tuple[list[CaseResult], float]:
-    """Every contour x controller; returns the results and the wall time [s]."""
+    """Every contour x controller; returns the results and the wall time [s]. Every
+    contour and controller is checked (``PresetError``) before the first case runs."""
+    for contour in contours:
+        preset.contour(contour)
+    for controller in controllers:
+        preset.controller("x", controller)
     start = time.perf_counter()
     results = []
     for contour in contours:
