@@ -206,13 +206,76 @@ def test_sigterm_during_a_report_leaves_nothing(lockstep_run, tmp_path):
                                 str(lockstep_run), "--out", str(out), "--quiet"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not out.exists() and process.poll() is None:
-        time.sleep(0.005)            # the folder appears once the runs are read
+    while time.monotonic() < deadline and not list(tmp_path.glob(".r.*.part")) \
+            and process.poll() is None:
+        time.sleep(0.005)            # the work folder appears once the runs are read
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=30)
     if process.returncode == 0:      # it finished before the signal came: a whole report
         assert (out / "report.md").is_file()
     else:
         assert process.returncode == 130 and "interrupted; nothing was written" in err, err
-        assert not out.exists()
+        assert list(tmp_path.iterdir()) == []        # neither the report nor its work folder
         assert "Traceback" not in err
+
+
+# --- a full disk, and an --out that cannot be written -------------------------------------
+
+import os  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from disk_tools import fill, tiny_tmpfs  # noqa: E402
+
+
+def report_cli(preset, out):
+    return main(["report", "--batch", str(preset), "--contours", "circle", "--controllers",
+                 "sgn", "--quiet", "--out", str(out)])
+
+
+def test_a_full_disk_at_a_figure_leaves_nothing(short_preset, tmp_path, capsys, monkeypatch):
+    import errno
+
+    import matplotlib.figure
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full)
+    out = tmp_path / "reports" / "r"
+    assert report_cli(short_preset, out) == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"xystage: error: {out}: no space left on device; nothing was written")
+    assert list(tmp_path.iterdir()) == []           # no table.json, no work folder, no reports/
+    (tmp_path / "empty").mkdir()
+    assert report_cli(short_preset, tmp_path / "empty") == 1
+    assert list((tmp_path / "empty").iterdir()) == []
+
+
+def test_a_full_tmpfs_leaves_nothing(short_preset, tmp_path, capsys):
+    with tiny_tmpfs(tmp_path / "disk", size="64k") as disk:
+        assert report_cli(short_preset, disk) == 1          # the mount point itself as --out
+        assert capsys.readouterr().err.strip().splitlines()[-1] == (
+            f"xystage: error: {disk}: no space left on device; nothing was written")
+        assert os.listdir(disk) == []
+    with tiny_tmpfs(tmp_path / "disk", size="2m") as disk:
+        fill(disk)
+        assert report_cli(short_preset, disk / "r") == 1
+        assert os.listdir(disk) == ["filler"]
+        os.unlink(disk / "filler")
+        assert report_cli(short_preset, disk) == 0          # it fits now: every file
+        assert sorted(os.listdir(disk)) == ["circle.png", "report.md", "table.json"]
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_cases(short_preset, tmp_path,
+                                                                    capsys, monkeypatch):
+    import xy_stage_bringup.report as report
+
+    def started(*args, **kwargs):
+        raise AssertionError("the report started")
+    monkeypatch.setattr(report, "batch_runs", started)
+    (tmp_path / "a-file").write_text("")
+    assert report_cli(short_preset, tmp_path / "a-file" / "r") == 2
+    assert "a-file is not a folder, so" in capsys.readouterr().err
+    assert report_cli(short_preset, "/proc/report") == 2
+    assert "cannot write in /proc" in capsys.readouterr().err

@@ -83,13 +83,14 @@ def test_bad_sources_are_clear_errors(lockstep_run, tmp_path, capsys):
 
 def test_a_failure_half_way_leaves_nothing(lockstep_run, tmp_path, monkeypatch):
     import xy_stage_bringup.resim as resim
+    from xy_stage_bringup.outputs import WriteFailed
 
     def broken(*args, **kwargs):
         raise OSError("disk full")
     monkeypatch.setattr(resim, "write_trace_bag", broken)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(WriteFailed, match="disk full"):
         resimulate(lockstep_run, out=tmp_path / "runs" / "what-if", rerun=False)
-    assert list((tmp_path / "runs").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []         # runs/, made for it, is removed too
 
 
 def test_a_cut_source_is_resimulated_over_the_ticks_it_recorded(lockstep_run, tmp_path, capsys):
@@ -137,3 +138,56 @@ def test_sigterm_during_resim_leaves_nothing(lockstep_run, tmp_path):
     else:
         assert process.returncode == 130 and "interrupted; nothing was written" in err, err
         assert listing == []
+
+
+# --- a full disk --------------------------------------------------------------------------
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(lockstep_run, tmp_path, capsys,
+                                                    monkeypatch):
+    no_space_on_fsync(monkeypatch)                  # summary.json, the last file written
+    out = tmp_path / "runs" / "what-if"
+    assert main(["resim", str(lockstep_run), "--out", str(out), "--rerun", "none"]) == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"xystage: error: {out}: no space left on device; nothing was written")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_room_for_the_recording_is_found_before_rerun_writes(lockstep_run, tmp_path,
+                                                                monkeypatch):
+    """Rerun's file writer can hang for ever once the disk is full: it is not started
+    unless there is room for the recording."""
+    import collections
+
+    import xy_stage_bringup.rerun_sink as rerun_sink
+    import xy_stage_bringup.resim as resim
+    from xy_stage_bringup.outputs import WriteFailed
+
+    def never(*args, **kwargs):
+        raise AssertionError("rerun was started")
+    monkeypatch.setattr(rerun_sink, "rrd_from_bag", never)
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(resim.shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9, 1000))
+    with pytest.raises(WriteFailed, match="no space left on device"):
+        resimulate(lockstep_run, out=tmp_path / "x", rerun=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_real_full_tmpfs_leaves_nothing(lockstep_run, tmp_path):
+    import os
+    import subprocess
+    with tiny_tmpfs(tmp_path / "disk", size="2m") as disk:
+        for leave in (0, 100_000, 400_000):     # at the bag, inside it, before the recording
+            filler = fill(disk, leave=leave)
+            done = subprocess.run([sys.executable, "-m", "xy_stage_bringup.cli", "resim",
+                                   str(lockstep_run), "--out", str(disk / "runs" / "x")],
+                                  capture_output=True, text=True, timeout=300)
+            assert done.returncode == 1, (leave, done.stderr)
+            assert done.stderr.strip().splitlines()[-1] == (
+                f"xystage: error: {disk / 'runs' / 'x'}: no space left on device; nothing "
+                "was written")
+            assert os.listdir(disk) == ["filler"]
+            os.unlink(filler)

@@ -215,9 +215,10 @@ def test_cli_bad_input(short_preset, capsys):
     assert sweep_cli(["--preset", str(short_preset), "--scenarios", "1", "--no-progress",
                       "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", "0.5"]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
-    assert sweep_cli(["--preset", str(short_preset), "--mass-change", "1.0",
-                      "--no-progress"]) == 2
-    assert "mass_change" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:            # a true mass of zero: refused at once
+        sweep_cli(["--preset", str(short_preset), "--mass-change", "1.0", "--no-progress"])
+    assert exc.value.code == 2
+    assert "expected a number in [0, 1) for --mass-change" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -257,3 +258,114 @@ def test_cli_workers_default_to_the_cpu_count(short_preset, capsys):
     count = os.cpu_count() or 1
     where = f"{count} local threads" if count > 1 else "this process (serial)"
     assert f"runs on {where}" in capsys.readouterr().err
+
+
+# --- bounded before anything is drawn; every flag checked; a full disk -------------------
+
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
+
+
+def test_a_sweep_beyond_the_memory_budget_is_refused_with_the_estimate():
+    from xy_stage_bringup.sweep import MEMORY_BUDGET, estimated_memory, max_scenarios
+    with pytest.raises(SweepError) as info:
+        SweepSpec(scenarios=10 ** 9)                    # 3 controllers
+    need = estimated_memory(10 ** 9, 3)
+    assert f"would need ~{need / 1e9:.3g} GB of memory" in str(info.value)
+    assert f"at most {max_scenarios(3)} scenarios" in str(info.value)
+    largest = max_scenarios(3)
+    assert estimated_memory(largest, 3) <= MEMORY_BUDGET < estimated_memory(largest + 1, 3)
+    SweepSpec(scenarios=largest)                        # the largest one that fits is fine
+    with pytest.raises(SweepError, match="at most"):
+        SweepSpec(scenarios=largest + 1)
+    assert max_scenarios(1) > max_scenarios(3)          # fewer rows per scenario
+
+
+def test_cli_refuses_a_huge_sweep_at_once(short_preset, capsys, monkeypatch):
+    import xy_stage_bringup.sweep as sweep
+
+    def started(*args, **kwargs):
+        raise AssertionError("the sweep started")
+    monkeypatch.setattr(sweep, "warm_up", started)
+    assert sweep_cli(["--preset", str(short_preset), "--scenarios", "30000000"]) == 2
+    assert "would need ~" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--load", "inf"], "number in [0, 10000] N for --load"),
+    (["--load", "nan"], "number in [0, 10000] N for --load"),
+    (["--load=-0.5"], "number in [0, 10000] N for --load"),
+    (["--disturbance-amplitude", "2e4"], "for --disturbance-amplitude"),
+    (["--cross-coupling", "11"], "number in [0, 10] for --cross-coupling"),
+    (["--mass-change", "nan"], "number in [0, 1) for --mass-change"),
+    (["--friction-change", "1.5"], "number in [0, 1] for --friction-change"),
+    (["--disturbance-frequency", "0,2e4"], "LO <= HI <= 10000"),
+    (["--encoder-resolutions", "0,1e-6,0"], "each encoder step once"),
+    (["--seed=-1"], "expected a non-negative integer"),
+    (["--seed", "1.5"], "expected a non-negative integer"),
+    (["--scheduler-timeout", "1e9"], "at most 3600"),
+    (["--contours", "star,star"], "contour star given twice"),
+    (["--controllers", "afsmc,sgn,afsmc"], "controller afsmc given twice"),
+])
+def test_cli_checks_every_flag(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        sweep_args(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_refuses_more_workers_than_the_machine_can_use(short_preset, capsys):
+    assert sweep_cli(["--preset", str(short_preset), "--workers", "100000"]) == 2
+    assert f"at most {4 * (os.cpu_count() or 1)} on this machine" in capsys.readouterr().err
+
+
+def test_cli_checks_the_contours_and_out_before_the_warm_up(make_preset, tmp_path, capsys,
+                                                           monkeypatch):
+    import xy_stage_bringup.sweep as sweep
+
+    def started(*args, **kwargs):
+        raise AssertionError("the sweep started")
+    monkeypatch.setattr(sweep, "warm_up", started)
+    shifted = make_preset(name="shifted")
+    shifted.write_text(shifted.read_text().replace("    offset_x: 0.0 ", "    offset_x: 0.2 "))
+    assert sweep_cli(["--preset", str(shifted), "--scenarios", "2", "--no-progress"]) == 2
+    assert "contour star spans x = 200.000" in capsys.readouterr().err
+    (tmp_path / "a-file").write_text("")
+    assert sweep_cli(["--scenarios", "2", "--out", str(tmp_path / "a-file" / "sweep"),
+                      "--no-progress"]) == 2
+    assert "a-file is not a folder" in capsys.readouterr().err
+
+
+def run_tiny_sweep(preset, out):
+    return sweep_cli(["--preset", str(preset), "--scenarios", "2", "--workers", "1",
+                      "--controllers", "afsmc,sgn", "--out", str(out), "--no-progress"])
+
+
+def test_a_full_disk_leaves_no_sweep_folder(short_preset, tmp_path, capsys, monkeypatch):
+    no_space_on_fsync(monkeypatch)
+    out = tmp_path / "deep" / "sweep"
+    assert run_tiny_sweep(short_preset, out) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"xystage: error: {out}: no space left on device; nothing was written"
+    assert list(tmp_path.iterdir()) == []               # nor the parent made for it
+    (tmp_path / "empty").mkdir()
+    assert run_tiny_sweep(short_preset, tmp_path / "empty") == 1
+    assert list((tmp_path / "empty").iterdir()) == []   # an empty folder stays empty
+
+
+def test_a_full_tmpfs_leaves_nothing_and_a_roomy_one_gets_everything(short_preset, tmp_path,
+                                                                     capsys):
+    with tiny_tmpfs(tmp_path / "disk", size="64k") as disk:
+        assert run_tiny_sweep(short_preset, disk) == 1          # the mount point itself
+        assert "no space left on device" in capsys.readouterr().err
+        assert os.listdir(disk) == []
+    with tiny_tmpfs(tmp_path / "disk", size="2m") as disk:
+        fill(disk)
+        assert run_tiny_sweep(short_preset, disk / "sweep") == 1
+        assert os.listdir(disk) == ["filler"]
+        os.unlink(disk / "filler")
+        assert run_tiny_sweep(short_preset, disk / "sweep") == 0
+        assert sorted(os.listdir(disk / "sweep")) == ["summary.md", "sweep.json", "sweep.png"]
+        assert json.loads((disk / "sweep" / "sweep.json").read_text())["summary"]

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import signal
 import sys
 import threading
@@ -26,12 +28,84 @@ from contour_planner.contours import CONTOUR_NAMES
 
 
 def _names(text: str, valid: tuple[str, ...], what: str) -> tuple[str, ...]:
+    """A comma-separated selection of ``valid`` names, each at most once."""
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     unknown = [n for n in names if n not in valid]
     if unknown or not names:
         raise argparse.ArgumentTypeError(
             f"unknown {what} {', '.join(unknown) or '(none given)'}; valid: {', '.join(valid)}")
+    twice = list(dict.fromkeys(n for n in names if names.count(n) > 1))
+    if twice:
+        raise argparse.ArgumentTypeError(
+            f"{what} {', '.join(twice)} given twice; name each {what} once")
     return names
+
+
+def _seconds(low: float, high: float | None = None):
+    """The type of an option in seconds: a finite number with low < value (<= high)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > low and (high is None or value <= high)):
+            limit = f" and at most {high:g}" if high is not None else ""
+            raise argparse.ArgumentTypeError(
+                f"expected a finite number of seconds above {low:g}{limit}, got {text!r}")
+        return value
+    return parse
+
+
+def _port(text: str) -> int:
+    """A UDP port to bind: 1-65535, or 0 for a free one (the address is printed)."""
+    if not text.strip().isdigit() or not 0 <= int(text) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port 0-65535 (0: a free one), got {text!r}")
+    return int(text)
+
+
+DRIVE_ID_BYTES = 16         # drive_protocol: drive_id is 16 ASCII bytes, zero-padded
+
+
+def _drive_id(text: str) -> str:
+    """A drive_id as the drive protocol carries it: 1-16 printable ASCII characters."""
+    if not 1 <= len(text) <= DRIVE_ID_BYTES or not all(" " <= c <= "~" for c in text):
+        raise argparse.ArgumentTypeError(
+            f"expected 1-{DRIVE_ID_BYTES} printable ASCII characters (the drive protocol's "
+            f"drive_id), got {text!r}")
+    return text
+
+
+def _drive(text: str) -> str:
+    """``sim`` or ``udp://HOST:PORT`` (port 1-65535)."""
+    if text == "sim":
+        return text
+    from xy_stage_sim.drive_protocol import parse_address
+    try:
+        host, _ = parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (or sim)") from None
+    if not host:
+        raise argparse.ArgumentTypeError(f"no host in drive address {text!r}")
+    return text
+
+
+def _topics(text: str) -> str:
+    """``replay --topics``: each topic at most once (empty entries are refused by replay)."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    twice = list(dict.fromkeys(t for t in names if names.count(t) > 1))
+    if twice:
+        raise argparse.ArgumentTypeError(f"topic {', '.join(twice)} given twice")
+    return text
+
+
+def _new_run_folder(text: str) -> str:
+    """``resim --out``: a folder that does not exist yet, where one can be made."""
+    from xy_stage_bringup.outputs import OutputError, check_new_folder
+    try:
+        check_new_folder(Path(text), "--out", empty_ok=False)
+    except OutputError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--out: ")) from None
+    return text
 
 
 def format_table(preset: str, cases: list[dict], seconds: float | None = None) -> str:
@@ -59,15 +133,19 @@ def format_table(preset: str, cases: list[dict], seconds: float | None = None) -
 
 def cmd_batch(args) -> int:
     from xy_stage_bringup.batch import run_batch
+    from xy_stage_bringup.files import write_json_atomic
+    from xy_stage_bringup.outputs import OutputError, check_new_file, write_failure
     from xy_stage_bringup.presets import load_preset
 
     preset = load_preset(args.preset)
+    for contour in args.contours:       # sizes and travel, before any case runs
+        preset.contour(contour)
+    target = None
     if args.json:                       # before the cases run, not after
-        target = Path(args.json)
-        if target.is_dir() or not target.parent.is_dir():
-            print(f"xystage: error: --json {args.json}: "
-                  f"{'is a folder' if target.is_dir() else f'no folder {target.parent}'}; "
-                  "give a file path in an existing folder", file=sys.stderr)
+        try:
+            target = check_new_file(Path(args.json), "--json")
+        except OutputError as exc:
+            print(f"xystage: error: {exc}", file=sys.stderr)
             return 2
 
     def progress(done, total):
@@ -81,9 +159,12 @@ def cmd_batch(args) -> int:
         document = {"preset": preset.name, "preset_file": str(preset.path),
                     "sample_time": preset.sample_time, "substeps": preset.substeps,
                     "cases": cases}
-        with open(args.json, "w") as f:
-            json.dump(document, f, indent=2)
-            f.write("\n")
+        try:                            # whole or not at all: never a cut file
+            write_json_atomic(target, document)
+        except OSError as exc:
+            print(f"xystage: error: {write_failure(exc, args.json)}; nothing was written",
+                  file=sys.stderr)
+            return 1
         print(f"wrote {args.json}")
     return 0
 
@@ -151,7 +232,13 @@ def cmd_drive_emulator(args) -> int:
     if args.contour:
         start = preset.contour(args.contour).start
         values["x.initial_position"], values["y.initial_position"] = map(float, start)
-    emulator = DriveEmulator(values, args.port, args.host, args.drive_id, args.command_timeout)
+    try:
+        emulator = DriveEmulator(values, args.port, args.host, args.drive_id,
+                                 args.command_timeout)
+    except OSError as exc:              # a port in use, an address not on this host
+        print(f"xystage: error: cannot bind udp://{args.host}:{args.port} "
+              f"({exc.strerror or exc})", file=sys.stderr)
+        return 2
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
@@ -174,6 +261,17 @@ def cmd_conformance(args) -> int:
     results = run_conformance(args.drive, drive_id=args.drive_id, preset=args.preset)
     print(format_report(results))
     return 0 if all(r.passed for r in results) else 1
+
+
+def cmd_resim(args) -> int:
+    """``xystage resim``; without --out, runs/ is checked to be writable before the work
+    (with --out, its parser type checks the folder)."""
+    from xy_stage_bringup.outputs import check_writable_folder, nearest_existing
+    from xy_stage_bringup.resim import cmd_resim as resim
+
+    if args.out is None:
+        check_writable_folder(nearest_existing(Path("runs")), "runs/ (the default --out)")
+    return resim(args)
 
 
 def cmd_presets(args) -> int:
@@ -226,15 +324,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     emu = sub.add_parser("drive-emulator", help="a networked servo drive (no ROS) on UDP")
-    emu.add_argument("--port", type=int, required=True)
+    emu.add_argument("--port", type=_port, required=True,
+                     help="UDP port to bind, 1-65535 (0: a free one, printed at the start)")
     emu.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
     emu.add_argument("--preset", default="reference", help="the plant of this preset's /stage")
-    emu.add_argument("--contour", default="star",
+    emu.add_argument("--contour", default="star", choices=CONTOUR_NAMES,
                      help="start the axes at this contour's start point (default star)")
-    emu.add_argument("--drive-id", default="xy-emulator")
-    emu.add_argument("--command-timeout", type=float, default=0.2,
-                     help="disable itself after this long without a valid command [s]")
-    emu.add_argument("--duration", type=float, default=None, help="stop after this long [s]")
+    emu.add_argument("--drive-id", default="xy-emulator", type=_drive_id,
+                     help="the drive_id it reports: 1-16 printable ASCII characters")
+    emu.add_argument("--command-timeout", type=_seconds(0.0, 3600.0), default=0.2,
+                     help="disable itself after this long without a valid command "
+                          "(0 < S <= 3600) [s]")
+    emu.add_argument("--duration", type=_seconds(0.0), default=None,
+                     help="stop after this long, finite and > 0 [s] (default: until "
+                          "Ctrl-C or SIGTERM)")
     emu.set_defaults(func=cmd_drive_emulator)
 
     rep = sub.add_parser("replay", help="republish a recorded bag on its original topics")
@@ -243,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--rate", type=float, default=None,
                       help="speed factor, finite and > 0 (default 1: real speed; 0 is --fast)")
     pace.add_argument("--fast", action="store_true", help="as fast as possible")
-    rep.add_argument("--topics", help="comma-separated topics (default: all)")
+    rep.add_argument("--topics", type=_topics,
+                     help="comma-separated topics, each once (default: all)")
     rep.add_argument("--loop", action="store_true", help="start again at the end")
     rep.add_argument("--domain-id", type=int, default=None,
                      help="ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID if set, "
@@ -262,11 +366,12 @@ def build_parser() -> argparse.ArgumentParser:
                             "params.yaml; for a bare bag, reference)")
     resim.add_argument("--controller", default=None, choices=CONTROLLER_NAMES,
                        help="controller law (default: the one the run used)")
-    resim.add_argument("--out", help="new run folder (must not exist; default runs/<time>-...-resim)")
+    resim.add_argument("--out", type=_new_run_folder,
+                       help="new run folder (must not exist; default runs/<time>-...-resim); "
+                            "written whole at the end or not at all")
     resim.add_argument("--rerun", default="file", choices=("file", "none"),
                        help="write recording.rrd (default) or not")
-    resim.set_defaults(func=lambda a: __import__("xy_stage_bringup.resim",
-                                                 fromlist=["cmd_resim"]).cmd_resim(a))
+    resim.set_defaults(func=cmd_resim)
 
     from xy_stage_bringup.report import add_report_parser
     add_report_parser(sub, CONTOUR_NAMES, CONTROLLER_NAMES, _names)
@@ -274,9 +379,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
 
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
-    conf.add_argument("--drive", default="sim", help="sim, or udp://HOST:PORT of a running drive")
-    conf.add_argument("--drive-id", default="xy-emulator",
-                      help="the drive_id a udp drive must report")
+    conf.add_argument("--drive", default="sim", type=_drive,
+                      help="sim, or udp://HOST:PORT of a running drive")
+    conf.add_argument("--drive-id", default="xy-emulator", type=_drive_id,
+                      help="the drive_id a udp drive must report (1-16 ASCII characters)")
     conf.add_argument("--preset", default="reference")
     conf.add_argument("--domain-id", type=int, default=None)
     conf.set_defaults(func=cmd_conformance)
@@ -287,26 +393,72 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from xy_stage_bringup.presets import PresetError
     from contour_planner.contours import ContourError
+    from xy_stage_bringup.files import is_no_space, no_space_message
+    from xy_stage_bringup.outputs import OutputError, os_error_in
+    from xy_stage_bringup.presets import PresetError
 
-    args = build_parser().parse_args(argv)
     # SIGTERM ends a command as Ctrl-C does: its clean-up runs (run and replay set their own
     # handlers and stop in order; resim and report remove what they had started to write)
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
-        return args.func(args)
-    except (PresetError, ContourError) as exc:
+        args = build_parser().parse_args(argv)     # some option checks probe the disk
+        code = args.func(args)
+        _flush_stdout()
+        return code
+    except (PresetError, ContourError, OutputError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("xystage: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:            # the last resort for a full disk: one line, exit 1
+        error = os_error_in(exc)
+        if error is None or not is_no_space(error):
+            raise
+        where = error.filename or _full_stdout()
+        if where is not None and where.startswith("standard output"):
+            _silence_stdout()
+        print(f"xystage: error: {no_space_message(error, where)}", file=sys.stderr)
+        return 1
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _flush_stdout() -> None:
+    """Flush the results printed, so that a standard output that cannot take them (a file
+    on a full disk) fails here, inside ``main``, and not at the exit."""
+    try:
+        sys.stdout.flush()
+    except OSError as exc:
+        _silence_stdout()
+        if exc.filename is None:
+            exc.filename = "standard output"
+        raise
+
+
+def _full_stdout() -> str | None:
+    """'standard output (PATH)' if standard output is a file on a full file system (a
+    failed print names no file), else None."""
+    try:
+        fd = sys.stdout.fileno()
+        if not os.path.isfile(f"/proc/self/fd/{fd}") or os.fstatvfs(fd).f_bavail > 0:
+            return None
+        return f"standard output ({os.readlink(f'/proc/self/fd/{fd}')})"
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _silence_stdout() -> None:
+    """Point standard output at /dev/null: what it still buffers is dropped at the exit
+    instead of failing a second time there."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 class Terminated(KeyboardInterrupt):

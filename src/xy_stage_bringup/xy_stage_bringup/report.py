@@ -22,12 +22,13 @@ from __future__ import annotations
 import datetime
 import itertools
 import json
-import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from xy_stage_bringup.files import write_text_atomic
+from xy_stage_bringup.outputs import check_new_folder, os_error_in, staged_folder, write_failure
 from xy_stage_bringup.presets import NODE_SCHEMAS
 from xy_stage_bringup.runs import Run
 from xy_stage_sim.plant import AxisPlant
@@ -375,28 +376,26 @@ def check_output_folder(out: Path) -> None:
 def write_report(runs: list[Run], out: Path, title: str, progress: bool = False) -> Path:
     """The report folder for ``runs``; returns the path of report.md.
 
-    Everything that can be checked (the runs, the folder) is checked before the folder is
-    created, and a folder this call created is removed again if writing fails, so a failed
-    report leaves nothing behind.
+    Everything that can be checked (the runs, the folder) is checked before anything is
+    written; the files are written in a temporary folder beside (or, for an existing empty
+    ``out``, inside) the target and put in place at the end (``outputs.staged_folder``), so
+    a failed or interrupted report, a full disk included, leaves nothing behind. An
+    OSError of the file system is raised as it is.
     """
     from tqdm import tqdm
 
     if not runs:
         raise ValueError("nothing to report: no runs")
     check_output_folder(out)
+    check_new_folder(out, "--out", empty_ok=True)
     table = table_of(runs)          # rejects two runs of one cell
-    created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{out}: cannot create the report folder ({exc.strerror})") from exc
-    try:
-        (out / "table.json").write_text(json.dumps(table, indent=2, default=float) + "\n")
+    with staged_folder(out) as work:
+        write_text_atomic(work / "table.json", json.dumps(table, indent=2, default=float) + "\n")
         contours = table["contours"]
         figures = []
         for contour in tqdm(contours, desc="figures", unit="contour", disable=not progress,
                             file=sys.stderr):
-            path = out / f"{contour}.png"
+            path = work / f"{contour}.png"
             mine = [(r, k) for r, k in zip(runs, column_keys(runs)) if r.contour == contour]
             plot_contour([r for r, _ in mine], [k for _, k in mine], path)
             figures.append(path.name)
@@ -418,13 +417,8 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
                   "shows at 4–10 % of it.", ""]
         for contour, figure in zip(contours, figures):
             lines += [f"### {contour}", "", f"![{contour}]({figure})", ""]
-        report = out / "report.md"
-        report.write_text("\n".join(lines))
-    except BaseException:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    return report
+        write_text_atomic(work / "report.md", "\n".join(lines))
+    return out / "report.md"
 
 
 def batch_runs(preset_name: str, contours, controllers, progress: bool = True) -> list[Run]:
@@ -490,8 +484,9 @@ def cmd_report(args) -> int:
     progress = not args.quiet
     out = Path(args.out) if args.out else Path("reports") / \
         datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    try:                    # PresetError is a ValueError
+    try:                    # PresetError and OutputError are ValueErrors
         check_output_folder(out)        # before any run is read or simulated
+        check_new_folder(out, "--out", empty_ok=True)          # and that it can be written
         if args.batch:
             runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
                               args.controllers or CONTROLLER_NAMES, progress)
@@ -514,6 +509,13 @@ def cmd_report(args) -> int:
     except KeyboardInterrupt:    # Ctrl-C or SIGTERM: write_report removed its folder
         print("xystage report: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except Exception as exc:     # the file system (a full disk): write_report removed it too
+        error = os_error_in(exc)
+        if error is None:
+            raise
+        print(f"xystage: error: {write_failure(error, out)}; nothing was written",
+              file=sys.stderr)
+        return 1
     table = json.loads((report.parent / "table.json").read_text())
     for column in table["columns"]:
         values = [table["cells"][column][c]["ATE_um"] for c in table["contours"]
@@ -539,6 +541,7 @@ def add_report_parser(sub, contour_names, controller_names, names) -> None:
                      help="parameters for bare bags and for run folders without a readable "
                           "params.yaml (default: reference); run folders use their own "
                           "params.yaml")
-    rep.add_argument("--out", help="report folder, new or empty (default reports/<time>)")
+    rep.add_argument("--out", help="report folder, new or empty (default reports/<time>); "
+                                   "written whole at the end or not at all")
     rep.add_argument("--quiet", action="store_true", help="no progress bars")
     rep.set_defaults(func=cmd_report)

@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import errno
 import json
 import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,8 @@ import numpy as np
 from stage_contract import topics
 from xy_stage_bringup.bag import BagError, BagReader, deserializer, recorded_topics, typestore
 from xy_stage_bringup.batch import COLUMN, simulate_reference
+from xy_stage_bringup.files import write_json_atomic
+from xy_stage_bringup.outputs import WriteFailed, check_new_folder, os_error_in, staged_folder
 from xy_stage_bringup.presets import Preset, load_preset, write_parameter_file
 from xy_stage_bringup.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
                                    trace_from_bag)
@@ -219,53 +221,68 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
         + f"-{setpoints.contour or 'bag'}-{controller}-resim")
     if out.exists():
         raise BagError(f"{out} exists already; choose a new --out (runs are never overwritten)")
+    try:
+        check_new_folder(out, "--out", empty_ok=False)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
     trace = simulate_reference(preset, setpoints.reference, controller)
     trace[:, COLUMN["t"]] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
-    # build the folder beside its final place and move it there whole: a failure leaves
-    # nothing half-written under the name the user gave
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    work.chmod(0o777 & ~umask)          # mkdtemp makes it 0700; a run folder is not private
+    # build the folder beside its final place and move it there whole: a failure (a full
+    # disk, a signal) leaves nothing under the name the user gave (outputs.staged_folder)
     try:
-        nodes = {node: dict(values) for node, values in preset.nodes.items()}
-        for axis in topics.AXES:
-            nodes[f"/{axis}/controller"]["controller"] = controller
-        if original is not None:     # the recorded path: its contour error stays measurable
-            nodes["/planner"] = dict(original.nodes["/planner"])
-        if setpoints.contour:
-            nodes["/planner"]["contour"] = setpoints.contour
-        write_parameter_file(work / "params.yaml", nodes)
-        write_trace_bag(work / "bag", trace, setpoints, preset, controller)
-        summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
-                   "contour": setpoints.contour, "controller": controller,
-                   "source": str(source), "bag": str(out / "bag"),
-                   "params": str(out / "params.yaml"),
-                   "rrd": str(out / "recording.rrd") if rerun else None}
-        with BagReader(work / "bag") as reader:      # measured as every recorded run is
-            written = trace_from_bag(reader, preset.sample_time,
-                                     joint_names=joint_names_of(preset))
-        metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
-        summary.update(metrics)
-        notes = [n for n in (note, comparison_problem) if n]
-        if notes:
-            summary["note"] = "; ".join(notes)
-        if recorded is not None:
-            base = original or preset
-            metrics, source_note = bag_run_metrics(recorded, base)
-            summary["source_metrics"] = metrics
-            if source_note:
-                summary["source_note"] = source_note
-        if rerun:
-            from xy_stage_bringup.rerun_sink import rrd_from_bag
-            rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
-        (work / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        work.rename(out)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
+        with staged_folder(out) as work:
+            nodes = {node: dict(values) for node, values in preset.nodes.items()}
+            for axis in topics.AXES:
+                nodes[f"/{axis}/controller"]["controller"] = controller
+            if original is not None:     # the recorded path: its contour error stays measurable
+                nodes["/planner"] = dict(original.nodes["/planner"])
+            if setpoints.contour:
+                nodes["/planner"]["contour"] = setpoints.contour
+            write_parameter_file(work / "params.yaml", nodes)
+            write_trace_bag(work / "bag", trace, setpoints, preset, controller)
+            summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
+                       "contour": setpoints.contour, "controller": controller,
+                       "source": str(source), "bag": str(out / "bag"),
+                       "params": str(out / "params.yaml"),
+                       "rrd": str(out / "recording.rrd") if rerun else None}
+            with BagReader(work / "bag") as reader:      # measured as every recorded run is
+                written = trace_from_bag(reader, preset.sample_time,
+                                         joint_names=joint_names_of(preset))
+            metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
+            summary.update(metrics)
+            notes = [n for n in (note, comparison_problem) if n]
+            if notes:
+                summary["note"] = "; ".join(notes)
+            if recorded is not None:
+                base = original or preset
+                metrics, source_note = bag_run_metrics(recorded, base)
+                summary["source_metrics"] = metrics
+                if source_note:
+                    summary["source_note"] = source_note
+            if rerun:
+                from xy_stage_bringup.rerun_sink import rrd_from_bag
+                check_room_for_recording(work / "bag", work)
+                rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
+            write_json_atomic(work / "summary.json", summary)
+    except Exception as exc:            # the file system: a full disk, say
+        error = os_error_in(exc)
+        if error is None:
+            raise
+        raise WriteFailed(out, error) from exc
     return summary
+
+
+def check_room_for_recording(bag: Path, folder: Path) -> None:
+    """Raise ENOSPC unless ``folder``'s file system has room for the Rerun recording of
+    ``bag``: at least the bag's size (a recording measured ~0.65 of its bag). Checked
+    first because Rerun's file writer, once the disk is full, can hang its flush forever
+    (seen with rerun-sdk 0.41) instead of raising."""
+    need = sum(f.stat().st_size for f in Path(bag).rglob("*") if f.is_file())
+    free = shutil.disk_usage(folder).free
+    if free < need:
+        raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (the recording needs about "
+                                    f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB free)",
+                      str(folder / "recording.rrd"))
 
 
 def format_comparison(summary: dict) -> str:
@@ -298,5 +315,8 @@ def cmd_resim(args) -> int:
     except KeyboardInterrupt:
         print("xystage resim: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except WriteFailed as exc:       # a full disk, say: resimulate removed what it wrote
+        print(f"xystage: error: {exc}; nothing was written", file=sys.stderr)
+        return 1
     print(format_comparison(summary))
     return 0

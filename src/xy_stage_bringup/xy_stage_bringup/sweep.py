@@ -49,14 +49,27 @@ from pathlib import Path
 import numpy as np
 
 from afsmc_controller.controller import CONTROLLER_NAMES
-from contour_planner.contours import CONTOUR_NAMES
+from contour_planner.contours import CONTOUR_NAMES, ContourError
 from xy_stage_bringup.batch import contour_reference, simulate_reference, trace_metrics
-from xy_stage_bringup.presets import Preset, load_preset
+from xy_stage_bringup.files import write_text_atomic
+from xy_stage_bringup.outputs import (OutputError, check_new_folder, os_error_in, staged_folder,
+                                      write_failure)
+from xy_stage_bringup.presets import Preset, PresetError, load_preset
+from xy_stage_sim.parameters import AXIS_PARAMETERS
 from xy_stage_sim.plant import AxisPlant
 
 SUMMARY_METRICS = ("ATE_um", "contour_error_um", "max_error_um", "TV_A_per_s", "HF_mA")
 DEFAULT_CHUNK_SCENARIOS = 4      # one task = 4 scenarios x 3 controllers, about 0.5 s of work
 LOCAL_EXECUTORS = ("processes", "threads")
+# A sweep keeps every run's row until it writes them (the summary needs them all). Measured
+# with tracemalloc (Python 3.11): ~0.5 kB per drawn scenario (its draws and its task) and, at
+# the peak (rows, then sweep.json's text), ~6 kB per run. A sweep whose estimate exceeds the
+# budget is refused before anything is drawn.
+BYTES_PER_SCENARIO = 600
+BYTES_PER_RUN = 6_000
+MEMORY_BUDGET = 2 * 2 ** 30
+WORKERS_PER_CPU = 4             # more local workers than this only cost memory
+MAX_SCHEDULER_TIMEOUT = 3600.0  # [s]
 
 
 class SweepError(ValueError):
@@ -112,6 +125,15 @@ class SweepSpec:
             raise SweepError(f"seed: a non-negative integer, got {self.seed!r}")
         _check_names(self.contours, CONTOUR_NAMES, "contour")
         _check_names(self.controllers, CONTROLLER_NAMES, "controller")
+        need = estimated_memory(self.scenarios, len(self.controllers))
+        if need > MEMORY_BUDGET:
+            fit = max_scenarios(len(self.controllers))
+            raise SweepError(
+                f"{self.scenarios} scenarios x {len(self.controllers)} "
+                f"controller{'s' if len(self.controllers) > 1 else ''} would need "
+                f"~{need / 1e9:.3g} GB of memory for their results; at most {fit} scenarios "
+                f"fit the sweep's budget of {MEMORY_BUDGET / 2 ** 30:g} GiB (run several "
+                "sweeps with other seeds instead)")
 
     @property
     def runs(self) -> int:
@@ -127,6 +149,29 @@ def _check_names(names, valid, what):
     if unknown or not names:
         raise SweepError(f"unknown {what} {', '.join(map(str, unknown)) or '(none given)'}; "
                          f"valid: {', '.join(valid)}")
+    twice = sorted({n for n in names if list(names).count(n) > 1})
+    if twice:
+        raise SweepError(f"{what} {', '.join(map(str, twice))} given twice")
+
+
+def estimated_memory(scenarios: int, controllers: int) -> int:
+    """Bytes a sweep of this size holds at its peak (see ``BYTES_PER_RUN``)."""
+    return scenarios * (BYTES_PER_SCENARIO + controllers * BYTES_PER_RUN)
+
+
+def max_scenarios(controllers: int) -> int:
+    """The largest number of scenarios whose estimate fits ``MEMORY_BUDGET``."""
+    return MEMORY_BUDGET // (BYTES_PER_SCENARIO + controllers * BYTES_PER_RUN)
+
+
+def check_workers(workers: int) -> int:
+    """Local workers: at most ``WORKERS_PER_CPU`` per CPU of this machine (each process
+    holds its own compiled engine; more of them than CPUs run no faster)."""
+    limit = WORKERS_PER_CPU * (os.cpu_count() or 1)
+    if workers > limit:
+        raise SweepError(f"--workers {workers}: at most {limit} on this machine "
+                         f"({WORKERS_PER_CPU} per CPU, {os.cpu_count() or 1} CPUs)")
+    return workers
 
 
 @dataclass(frozen=True)
@@ -320,11 +365,12 @@ def local_executor(workers: int, kind: str = "processes", preset: Preset | None 
 
 
 def check_timeout(timeout: float) -> float:
-    """A timeout in seconds must be positive and finite."""
+    """A timeout in seconds must be positive, finite and at most ``MAX_SCHEDULER_TIMEOUT``
+    (Dask waits on, silently, for as long as it is given)."""
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
-            or not (math.isfinite(timeout) and timeout > 0.0):
-        raise SweepError(f"the scheduler timeout must be a positive number of seconds, "
-                         f"got {timeout!r}")
+            or not (math.isfinite(timeout) and 0.0 < timeout <= MAX_SCHEDULER_TIMEOUT):
+        raise SweepError(f"the scheduler timeout must be a positive number of seconds, at "
+                         f"most {MAX_SCHEDULER_TIMEOUT:g}, got {timeout!r}")
     return float(timeout)
 
 
@@ -516,23 +562,56 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 
 def _encoder_steps(text: str) -> tuple[float, ...]:
-    """``--encoder-resolutions``: comma-separated steps in [0, 1] m."""
+    """``--encoder-resolutions``: comma-separated steps in [0, 1] m, each once."""
     steps = _float_list(text)
     bad = [v for v in steps if not (0.0 <= v <= 1.0)]
     if bad or not steps:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated encoder steps in [0, 1] m (0 keeps the preset's "
             f"encoder), got {text!r}")
+    if len(set(steps)) != len(steps):
+        raise argparse.ArgumentTypeError(
+            f"each encoder step once (a repeated one would be drawn more often), got {text!r}")
     return steps
 
 
+def _bounded(name: str, high: float, below: bool = False, unit: str = ""):
+    """The type of a symmetric range flag: a finite number in [0, high] (or [0, high)).
+    The highs are where the drawn plant stops being one: a mass or friction of zero, or a
+    value beyond the stage parameter's own range (``xy_stage_sim.parameters``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0.0 <= value and (value < high if below
+                                                           else value <= high)):
+            raise argparse.ArgumentTypeError(
+                f"expected a number in [0, {high:g}{')' if below else ']'}{unit} for {name}, "
+                f"got {text!r}")
+        return value
+    return parse
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
 def _frequency_range(text: str) -> Range:
-    """``--disturbance-frequency LO,HI``: a range of frequencies [Hz], 0 <= LO <= HI."""
+    """``--disturbance-frequency LO,HI``: a range of frequencies [Hz], 0 <= LO <= HI, HI
+    within the stage's ``disturbance_frequency`` range."""
     values = _float_list(text)
+    high = AXIS_PARAMETERS["disturbance_frequency"]["range"][1]
     if len(values) != 2 or not all(math.isfinite(v) for v in values) \
-            or not 0.0 <= values[0] <= values[1]:
+            or not 0.0 <= values[0] <= values[1] <= high:
         raise argparse.ArgumentTypeError(
-            f"expected LO,HI in Hz with 0 <= LO <= HI (e.g. 0.5,5), got {text!r}")
+            f"expected LO,HI in Hz with 0 <= LO <= HI <= {high:g} (e.g. 0.5,5), got {text!r}")
     return values
 
 
@@ -542,7 +621,8 @@ def _positive_seconds(text: str) -> float:
         return check_timeout(float(text))
     except (ValueError, SweepError):
         raise argparse.ArgumentTypeError(
-            f"expected a positive number of seconds, got {text!r}") from None
+            f"expected a positive number of seconds, at most {MAX_SCHEDULER_TIMEOUT:g}, "
+            f"got {text!r}") from None
 
 
 def _positive_int(text: str) -> int:
@@ -568,7 +648,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     sweep.add_argument("--scenarios", type=_positive_int, default=100, metavar="N",
                        help="number of drawn scenarios (default 100); each runs once per "
                             "controller, so 334 scenarios x 3 controllers = 1002 runs")
-    sweep.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sweep.add_argument("--seed", type=_non_negative_int, default=0,
+                       help="random seed, a non-negative integer (default 0)")
     sweep.add_argument("--contours", default=CONTOUR_NAMES,
                        type=_name_list(CONTOUR_NAMES, "contour"),
                        help=f"comma-separated subset of {','.join(CONTOUR_NAMES)}; "
@@ -577,13 +658,19 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                        type=_name_list(CONTROLLER_NAMES, "controller"),
                        help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
     spec = SweepSpec
-    sweep.add_argument("--mass-change", type=float, default=spec.mass_change[1], metavar="R",
-                       help="true mass = M (1 + U[-R, R]) (default 0.5: +-50 %%)")
-    sweep.add_argument("--friction-change", type=float, default=spec.friction_change[1],
-                       metavar="R", help="F_S and F_C scaled by 1 + U[-R, R] (default 0.5)")
-    sweep.add_argument("--load", type=float, default=spec.load[1], metavar="N",
-                       help="extra constant load per axis U[-N, N] newton (default 0.5)")
-    sweep.add_argument("--disturbance-amplitude", type=float,
+    sweep.add_argument("--mass-change", type=_bounded("--mass-change", 1.0, below=True),
+                       default=spec.mass_change[1], metavar="R",
+                       help="true mass = M (1 + U[-R, R]), 0 <= R < 1 (default 0.5: +-50 %%)")
+    sweep.add_argument("--friction-change", type=_bounded("--friction-change", 1.0),
+                       default=spec.friction_change[1], metavar="R",
+                       help="F_S and F_C scaled by 1 + U[-R, R], 0 <= R <= 1 (default 0.5)")
+    force = AXIS_PARAMETERS["disturbance_force"]["range"][1]
+    sweep.add_argument("--load", type=_bounded("--load", force, unit=" N"), default=spec.load[1],
+                       metavar="N", help="extra constant load per axis U[-N, N] newton "
+                                         f"(default 0.5, at most {force:g})")
+    amplitude = AXIS_PARAMETERS["disturbance_amplitude"]["range"][1]
+    sweep.add_argument("--disturbance-amplitude",
+                       type=_bounded("--disturbance-amplitude", amplitude, unit=" N"),
                        default=spec.disturbance_amplitude[1], metavar="N",
                        help="sinusoidal load amplitude U[0, N] newton per axis (default 0.3)")
     sweep.add_argument("--disturbance-frequency", type=_frequency_range,
@@ -591,8 +678,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                        help="frequency of the sinusoidal load U[LO, HI] Hz per axis "
                             f"(default {spec.disturbance_frequency[0]:g},"
                             f"{spec.disturbance_frequency[1]:g})")
-    sweep.add_argument("--cross-coupling", type=float, default=spec.cross_coupling[1],
-                       metavar="C", help="cross-coupling per axis U[-C, C] (default 0.05)")
+    sweep.add_argument("--cross-coupling", type=_bounded("--cross-coupling", 10.0),
+                       default=spec.cross_coupling[1], metavar="C",
+                       help="cross-coupling per axis U[-C, C], 0 <= C <= 10 (default 0.05)")
     sweep.add_argument("--encoder-resolutions", type=_encoder_steps,
                        default=spec.encoder_resolutions, metavar="LIST",
                        help="encoder steps to choose from, in [0, 1] m, comma-separated "
@@ -610,13 +698,14 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     sweep.add_argument("--scheduler-timeout", type=_positive_seconds, default=10.0,
                        metavar="S",
                        help="give up if the scheduler or a worker is not there within S "
-                            "seconds (default 10)")
+                            f"seconds (default 10, at most {MAX_SCHEDULER_TIMEOUT:g})")
     sweep.add_argument("--chunk", type=_positive_int, default=DEFAULT_CHUNK_SCENARIOS,
                        metavar="N", help="scenarios per task (default "
                                          f"{DEFAULT_CHUNK_SCENARIOS})")
     sweep.add_argument("--out", metavar="DIR",
                        help="write sweep.json (every run and the summary), sweep.png and "
-                            "summary.md into DIR (must not exist or be empty)")
+                            "summary.md into DIR (must not exist or be empty); written "
+                            "whole at the end or not at all")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
     sweep.set_defaults(func=cmd_sweep)
     return sweep
@@ -639,22 +728,27 @@ def spec_from_args(args) -> SweepSpec:
                      contours=tuple(args.contours), controllers=tuple(args.controllers))
 
 
+OUTPUT_NAMES = ("sweep.json", "sweep.png", "summary.md")
+
+
 def write_outputs(out: Path, document: dict, rows: list[dict], summary_text: str) -> list[Path]:
-    """sweep.json, sweep.png and summary.md in ``out``."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "sweep.json", "w") as f:
-        json.dump({**document, "cases": rows}, f, indent=1)
-        f.write("\n")
-    plot_sweep(rows, out / "sweep.png", f"sweep of {document['preset']}")
-    (out / "summary.md").write_text(summary_text + "\n")
-    return [out / "sweep.json", out / "sweep.png", out / "summary.md"]
+    """sweep.json, sweep.png and summary.md in ``out`` (new, or an empty folder), all three
+    or none: they are written in a temporary folder beside (or inside) ``out`` and put in
+    place at the end (``outputs.staged_folder``)."""
+    with staged_folder(out) as work:
+        write_text_atomic(work / "sweep.json",
+                          json.dumps({**document, "cases": rows}, indent=1) + "\n")
+        plot_sweep(rows, work / "sweep.png", f"sweep of {document['preset']}")
+        write_text_atomic(work / "summary.md", summary_text + "\n")
+    return [out / name for name in OUTPUT_NAMES]
 
 
 def cmd_sweep(args) -> int:
-    """``xystage sweep``: run, print the summary, write the outputs; 2 on bad input."""
+    """``xystage sweep``: run, print the summary, write the outputs; 2 on bad input, 1 if
+    the outputs cannot be written (a full disk: nothing is left in --out)."""
     try:
         return _cmd_sweep(args)
-    except SweepError as exc:
+    except (SweepError, OutputError, PresetError, ContourError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
 
@@ -663,13 +757,15 @@ def _cmd_sweep(args) -> int:
     if args.scheduler and args.executor is not None:
         raise SweepError("--executor chooses the local workers; it cannot be combined with "
                          "--scheduler (the Dask cluster has its own workers)")
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    workers = check_workers(args.workers if args.workers is not None else (os.cpu_count() or 1))
     kind = args.executor or "processes"
     preset = load_preset(args.preset)
     spec = spec_from_args(args)
+    for contour in spec.contours:        # sizes and travel, before any work
+        preset.contour(contour)
     out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise SweepError(f"{out}: exists and is not an empty folder (never overwritten)")
+    if out is not None:
+        check_new_folder(out, "--out", empty_ok=True)
     compile_s = warm_up(preset)
     if args.scheduler:
         where = f"Dask cluster {args.scheduler}"
@@ -711,6 +807,15 @@ def _cmd_sweep(args) -> int:
                 f"Command: `{command}`\n\nSpec: `{json.dumps(spec.as_dict())}`\n\n"
                 "Per controller over every scenario: median / p95 / worst (max); "
                 "`sweep.json` names the worst scenario of each metric.\n\n" + table)
-        for path in write_outputs(out, document, rows, text):
+        try:
+            written = write_outputs(out, document, rows, text)
+        except Exception as exc:
+            error = os_error_in(exc)
+            if error is None:
+                raise
+            print(f"xystage: error: {write_failure(error, out)}; nothing was written",
+                  file=sys.stderr)
+            return 1
+        for path in written:
             print(f"wrote {path}")
     return 0
