@@ -21,12 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import json
+import errno
 import os
 import shutil
-import signal
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +32,11 @@ import numpy as np
 from stage_contract import topics
 from xy_stage_bringup.bag import BagError, BagReader, deserializer, recorded_topics, typestore
 from xy_stage_bringup.batch import COLUMN, simulate_reference
+from xy_stage_bringup.files import write_json_atomic
+from xy_stage_bringup.outputs import WriteFailed, check_new_folder, os_error_in, staged_folder
 from xy_stage_bringup.presets import Preset, load_preset, write_parameter_file
 from xy_stage_bringup.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
                                    trace_from_bag)
-from xy_stage_sim.plant import exact_sensing
 
 
 REFERENCE_VELOCITY = {"x": 2, "y": 3}     # columns of the reference array
@@ -91,8 +90,8 @@ def setpoints_up_to(setpoints: RecordedSetpoints, last_tick: int) -> RecordedSet
 
 
 def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -> np.ndarray:
-    """The velocity the stage publishes: exact, or the reading's backward difference."""
-    if not exact_sensing(plant):
+    """The velocity the stage publishes: exact, or the encoder's backward difference."""
+    if plant.encoder_resolution > 0.0:
         meas = trace[:, COLUMN[f"meas_{axis}"]]
         return np.diff(meas, prepend=meas[0]) / sample_time
     return trace[:, COLUMN[f"v{axis}"]]
@@ -221,60 +220,68 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
         + f"-{setpoints.contour or 'bag'}-{controller}-resim")
     if out.exists():
         raise BagError(f"{out} exists already; choose a new --out (runs are never overwritten)")
+    try:
+        check_new_folder(out, "--out", empty_ok=False)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
     trace = simulate_reference(preset, setpoints.reference, controller)
     trace[:, COLUMN["t"]] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
-    # build the folder beside its final place and move it there whole: a failure leaves
-    # nothing half-written under the name the user gave
-    out.parent.mkdir(parents=True, exist_ok=True)
-    work = None
-    try:           # from the folder's creation on: a signal right after it still removes it
-        # no signal between the mkdir and `work =` (it would leave the folder behind)
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        try:
-            work = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        umask = os.umask(0)
-        os.umask(umask)
-        work.chmod(0o777 & ~umask)      # mkdtemp makes it 0700; a run folder is not private
-        nodes = {node: dict(values) for node, values in preset.nodes.items()}
-        for axis in topics.AXES:
-            nodes[f"/{axis}/controller"]["controller"] = controller
-        if original is not None:     # the recorded path: its contour error stays measurable
-            nodes["/planner"] = dict(original.nodes["/planner"])
-        if setpoints.contour:
-            nodes["/planner"]["contour"] = setpoints.contour
-        write_parameter_file(work / "params.yaml", nodes)
-        write_trace_bag(work / "bag", trace, setpoints, preset, controller)
-        summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
-                   "contour": setpoints.contour, "controller": controller,
-                   "source": str(source), "bag": str(out / "bag"),
-                   "params": str(out / "params.yaml"),
-                   "rrd": str(out / "recording.rrd") if rerun else None}
-        with BagReader(work / "bag") as reader:      # measured as every recorded run is
-            written = trace_from_bag(reader, preset.sample_time,
-                                     joint_names=joint_names_of(preset))
-        metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
-        summary.update(metrics)
-        notes = [n for n in (note, comparison_problem) if n]
-        if notes:
-            summary["note"] = "; ".join(notes)
-        if recorded is not None:
-            base = original or preset
-            metrics, source_note = bag_run_metrics(recorded, base)
-            summary["source_metrics"] = metrics
-            if source_note:
-                summary["source_note"] = source_note
-        if rerun:
-            from xy_stage_bringup.rerun_sink import rrd_from_bag
-            rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
-        (work / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        work.rename(out)
-    except BaseException:
-        if work is not None:
-            shutil.rmtree(work, ignore_errors=True)
-        raise
+    # build the folder beside its final place and move it there whole: a failure (a full
+    # disk, a signal) leaves nothing under the name the user gave (outputs.staged_folder)
+    try:
+        with staged_folder(out) as work:
+            nodes = {node: dict(values) for node, values in preset.nodes.items()}
+            for axis in topics.AXES:
+                nodes[f"/{axis}/controller"]["controller"] = controller
+            if original is not None:     # the recorded path: its contour error stays measurable
+                nodes["/planner"] = dict(original.nodes["/planner"])
+            if setpoints.contour:
+                nodes["/planner"]["contour"] = setpoints.contour
+            write_parameter_file(work / "params.yaml", nodes)
+            write_trace_bag(work / "bag", trace, setpoints, preset, controller)
+            summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
+                       "contour": setpoints.contour, "controller": controller,
+                       "source": str(source), "bag": str(out / "bag"),
+                       "params": str(out / "params.yaml"),
+                       "rrd": str(out / "recording.rrd") if rerun else None}
+            with BagReader(work / "bag") as reader:      # measured as every recorded run is
+                written = trace_from_bag(reader, preset.sample_time,
+                                         joint_names=joint_names_of(preset))
+            metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
+            summary.update(metrics)
+            notes = [n for n in (note, comparison_problem) if n]
+            if notes:
+                summary["note"] = "; ".join(notes)
+            if recorded is not None:
+                base = original or preset
+                metrics, source_note = bag_run_metrics(recorded, base)
+                summary["source_metrics"] = metrics
+                if source_note:
+                    summary["source_note"] = source_note
+            if rerun:
+                from xy_stage_bringup.rerun_sink import rrd_from_bag
+                check_room_for_recording(work / "bag", work)
+                rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
+            write_json_atomic(work / "summary.json", summary)
+    except Exception as exc:            # the file system: a full disk, say
+        error = os_error_in(exc)
+        if error is None:
+            raise
+        raise WriteFailed(out, error) from exc
     return summary
+
+
+def check_room_for_recording(bag: Path, folder: Path) -> None:
+    """Raise ENOSPC unless ``folder``'s file system has room for the Rerun recording of
+    ``bag``: at least the bag's size (a recording measured ~0.65 of its bag). Checked
+    first because Rerun's file writer, once the disk is full, can hang its flush forever
+    (seen with rerun-sdk 0.41) instead of raising."""
+    need = sum(f.stat().st_size for f in Path(bag).rglob("*") if f.is_file())
+    free = shutil.disk_usage(folder).free
+    if free < need:
+        raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (the recording needs about "
+                                    f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB free)",
+                      str(folder / "recording.rrd"))
 
 
 def format_comparison(summary: dict) -> str:
@@ -307,5 +314,8 @@ def cmd_resim(args) -> int:
     except KeyboardInterrupt:
         print("xystage resim: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except WriteFailed as exc:       # a full disk, say: resimulate removed what it wrote
+        print(f"xystage: error: {exc}; nothing was written", file=sys.stderr)
+        return 1
     print(format_comparison(summary))
     return 0
