@@ -224,7 +224,7 @@ def ticks_before_the_cut(ticks: list[int], commands: dict[str, dict]) -> list[in
 def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> bool:
     """True if the preset's contour ``name`` is the path the setpoints followed."""
     try:
-        path = preset.contour(name)
+        path = preset.contour(name, within_travel=False)   # a recording, analysed
     except Exception:
         return False
     t = bag_trace.trace[:, COLUMN["t"]]
@@ -238,7 +238,7 @@ def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
     the one recorded (else a note says why it is missing)."""
     contour, note = None, ""
     if bag_trace.contour and recorded_contour_matches(preset, bag_trace.contour, bag_trace):
-        contour = preset.contour(bag_trace.contour)
+        contour = preset.contour(bag_trace.contour, within_travel=False)
     else:
         note = (f"contour error left out: the {preset.name} preset's "
                 f"{bag_trace.contour or 'unnamed'} contour is not the path in the bag")
