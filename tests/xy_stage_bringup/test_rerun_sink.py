@@ -399,3 +399,19 @@ def test_collector_holds_a_missing_command_and_times_from_the_first_setpoint():
     np.testing.assert_allclose(rows.position[:, 1], [-4e-3, -5e-3, -6e-3, -7e-3])
     assert np.isnan(rows.s).all()                         # no controller states: NaN
     assert math.isclose(collector.sample_time, 0.001)
+
+
+def test_a_full_disk_is_an_os_error_and_leaves_no_recording(star_run, tmp_path):
+    # Rerun's own file sink hung in close() on a full disk: the recording is made in memory
+    # and written whole, so a full disk is a plain ENOSPC and nothing is left
+    import errno
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from disk_tools import tiny_tmpfs
+
+    with tiny_tmpfs(tmp_path / "tiny", size="64k") as folder:
+        with pytest.raises(OSError) as caught:
+            rrd_from_bag(star_run[2] / "bag", folder / "recording.rrd")
+        assert caught.value.errno == errno.ENOSPC
+        assert list(Path(folder).iterdir()) == []

@@ -44,6 +44,7 @@ import rerun.blueprint as rrb
 
 from stage_contract import topics
 from xy_stage_bringup.bag import typestore
+from xy_stage_bringup.files import write_bytes_atomic
 
 TIMELINE = "time"              # s since the contour's start (the first setpoint)
 TICK_TIMELINE = "tick"
@@ -458,12 +459,18 @@ class RerunSink:
         self.magnification = float(magnification)
         self.note = note or ("colour: contour error" if contour is not None else "")
         self.stream = rr.RecordingStream(application_id, recording_id=recording_name)
+        self.memory = self.file = None
         if target == "spawn":
             self.stream.spawn(default_blueprint=blueprint(layout))
         elif target.startswith("rerun") or target.startswith("http"):
             self.stream.connect_grpc(target, default_blueprint=blueprint(layout))
         else:
-            self.stream.save(target, default_blueprint=blueprint(layout))
+            # a file: recorded in memory and written whole at close() (write_bytes_atomic).
+            # Rerun's own file sink hangs in close() once the disk is full, and would leave
+            # a truncated .rrd behind
+            self.memory = self.stream.memory_recording()
+            self.stream.send_blueprint(blueprint(layout), make_active=True, make_default=True)
+            self.file = Path(target)
         self.flush_every = flush_every
         self.pending = 0
         self.theta0 = {}                      # axis -> the first recorded theta norms
@@ -656,7 +663,16 @@ class RerunSink:
     def close(self) -> None:
         self.flush(final=True)
         self.stream.flush()
-        self.stream.disconnect()
+        try:
+            self.write_file()
+        finally:
+            self.stream.disconnect()
+
+    def write_file(self) -> None:
+        """For a file target: the recording so far, written whole (temporary name, then
+        rename); an OSError such as a full disk leaves no file."""
+        if self.memory is not None:
+            write_bytes_atomic(self.file, self.memory.drain_as_bytes())
 
 
 # ------------------------------------------------------------------ from a bag
@@ -789,7 +805,8 @@ def _write_rrd(bag_path, rrd_path: Path, recording_name, stop) -> int | None:
             sink.write(rows)
         if diagnostics:
             sink.write_diagnostics(diagnostics)
-    finally:
         sink.stream.flush()
+        sink.write_file()
+    finally:
         sink.stream.disconnect()
     return count

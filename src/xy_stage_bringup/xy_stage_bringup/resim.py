@@ -21,9 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import errno
-import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -260,7 +257,6 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
                     summary["source_note"] = source_note
             if rerun:
                 from xy_stage_bringup.rerun_sink import rrd_from_bag
-                check_room_for_recording(work / "bag", work)
                 rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
             write_json_atomic(work / "summary.json", summary)
     except Exception as exc:            # the file system: a full disk, say
@@ -269,19 +265,6 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
             raise
         raise WriteFailed(out, error) from exc
     return summary
-
-
-def check_room_for_recording(bag: Path, folder: Path) -> None:
-    """Raise ENOSPC unless ``folder``'s file system has room for the Rerun recording of
-    ``bag``: at least the bag's size (a recording measured ~0.65 of its bag). Checked
-    first because Rerun's file writer, once the disk is full, can hang its flush forever
-    (seen with rerun-sdk 0.41) instead of raising."""
-    need = sum(f.stat().st_size for f in Path(bag).rglob("*") if f.is_file())
-    free = shutil.disk_usage(folder).free
-    if free < need:
-        raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (the recording needs about "
-                                    f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB free)",
-                      str(folder / "recording.rrd"))
 
 
 def format_comparison(summary: dict) -> str:
