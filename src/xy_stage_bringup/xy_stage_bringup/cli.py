@@ -5,7 +5,7 @@
                 [--out DIR] [--processes] [--rerun file|none|spawn|URL] [--domain-id N]
     xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator
     xystage replay BAG [--rate R | --fast] [--topics T1,T2] [--loop]
-    xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|afsmc] [--out DIR]
+    xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|sat_phi|pid_ff|afsmc] [--out DIR]
     xystage report RUN_OR_BAG... [--out DIR] | xystage report --batch PRESET [--out DIR]
     xystage sweep --preset reference --scenarios 334 [--workers 2 | --scheduler tcp://HOST:PORT] [--out DIR]
     xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
