@@ -139,3 +139,21 @@ def test_one_drain_takes_every_queued_command_and_applies_the_newest():
         host.close()
     finally:
         emu.close()
+
+
+def test_the_drive_counts_the_ticks_it_served_without_the_answer_to_the_last_state():
+    values = dict(load_preset("reference").nodes["/stage"])
+    emu = DriveEmulator(values, port=0)               # stepped by hand, commands put in by hand
+    try:
+        emu.enabled, emu.last_command_ns = True, 0
+        emu.step(0)
+        for tick, answered in ((1, 1), (2, 2), (3, 3), (4, 3), (5, 3), (6, 6)):
+            assert emu.tick == tick
+            emu.command_tick = answered               # the newest command answers this state
+            emu.step(0)
+        # counting starts at the second deadline in a row served in time (tick 2); ticks 4
+        # and 5 ran on the answer to state 3
+        assert (emu.active_ticks, emu.stale_ticks) == (5, 2)
+        assert emu.statistics()["stale_tick_rate"] == 0.4
+    finally:
+        emu.close()

@@ -56,6 +56,10 @@ class DriveEmulator:
         self.deadline_misses = 0
         self.rejected = 0
         self.late = 0
+        self.command_tick: int | None = None   # the state the newest applied command answers
+        self.active_ticks = 0                  # ticks stepped enabled, once answers flow
+        self.stale_ticks = 0                   # ... of them without the answer to the last state
+        self.answering = self.last_timely = False
         self.events: list[tuple[float, str]] = []     # (drive time [s], what happened)
 
     # ------------------------------------------------------------------ commands
@@ -118,6 +122,7 @@ class DriveEmulator:
             self.enabled = wants
             self.events.append((self.tick * self.sample_time, "enabled" if wants else "disabled"))
         self.current = current
+        self.command_tick = cmd.tick
 
     def drain(self) -> None:
         """Handle every command that has arrived (the newest valid one is applied next)."""
@@ -134,6 +139,17 @@ class DriveEmulator:
             self.set_fault(proto.FaultCode.COMMAND_TIMEOUT,
                            f"no valid command for {(now_ns - self.last_command_ns) / 1e6:.1f} ms")
         active = self.enabled and self.fault == proto.FaultCode.NONE
+        if active:
+            # at deadline k+1 the command should answer state k, else the drive applies an
+            # older one (the answer came late, or never): the drive's own late-or-missing.
+            # Counted once answers flow (two deadlines in a row served in time), not while
+            # the host only keeps the link alive
+            timely = self.command_tick is not None and self.command_tick >= self.tick
+            self.answering = self.answering or (timely and self.last_timely)
+            self.last_timely = timely
+            if self.answering:
+                self.active_ticks += 1
+                self.stale_ticks += not timely
         self.applied = [c if active else 0.0 for c in self.current]
         t = self.tick * self.sample_time
         step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
@@ -204,6 +220,8 @@ class DriveEmulator:
         return {"ticks": self.tick, "deadline_misses": self.deadline_misses,
                 "deadline_miss_rate": self.deadline_misses / max(self.tick, 1),
                 "rejected_packets": self.rejected, "late_commands": self.late,
+                "enabled_ticks": self.active_ticks, "stale_ticks": self.stale_ticks,
+                "stale_tick_rate": self.stale_ticks / max(self.active_ticks, 1),
                 "round_trip_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
                 "round_trip_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
                 "fault": self.fault.name, "events": self.events[-20:]}
