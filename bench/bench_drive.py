@@ -10,14 +10,17 @@
    loop (absolute deadlines, time.sleep until the deadline) as the floor of what the
    machine's scheduler allows at that moment. Reported per run: fault, the drive's round
    trip (state sent -> its command received, measured by the drive), command latency
-   through the graph, late-or-missing commands, deadline misses, ATE; then a table of the
-   ratios bridge / simulated stage and the targets.
+   through the graph, late-or-missing commands (the bridge's: states it got no answer to;
+   the drive's: deadlines it served without the answer to the state before, which also
+   counts answers that came after the deadline), ATE; then a table of the ratios bridge /
+   simulated stage and the targets.
 2. Fault injection through a UDP proxy (bridge <-> proxy <-> emulator), each fault from
    steady motion: the time until an ERROR on /diagnostics and both axes at rest.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -57,6 +60,7 @@ def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
         port = free_udp_port()
         emulator = start_emulator(port, contour)
         drive = f"udp://127.0.0.1:{port}"
+    drive_stats = {}
     try:
         s = run_graph(RunOptions(preset=load_preset("reference"), contour=contour,
                                  controller=law, out=work / f"{contour}-{law}-{drive[:3]}",
@@ -65,9 +69,12 @@ def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
     finally:
         if emulator is not None:
             emulator.terminate()
-            emulator.communicate(timeout=10)
+            out, _ = emulator.communicate(timeout=10)
+            drive_stats = json.loads(out) if out.strip() else {}
     rt = s["realtime"] or {}
     return {"outcome": s["outcome"], "fault": s["fault"], "ATE_um": s.get("ATE_um"),
+            # the drive's view: deadlines served without the answer to the last state
+            "drive_stale_rate": drive_stats.get("stale_tick_rate"),
             **{k: rt.get(k) for k in ("tick_rate_hz", "deadline_miss_rate", "late_or_missing_rate",
                                       "latency_p50_us", "latency_p99_us",
                                       "drive_round_trip_p50_us", "drive_round_trip_p99_us",
@@ -99,9 +106,12 @@ def run_line(label: str, r: dict) -> str:
     if r.get("drive_round_trip_p50_us") is not None:
         rtt = (f" rtt {_f(r['drive_round_trip_p50_us'], 1e-3, 2)}/"
                f"{_f(r['drive_round_trip_p99_us'], 1e-3, 2)} ms")
+    stale = ""
+    if r.get("drive_stale_rate") is not None:
+        stale = f" (drive: {_f(r['drive_stale_rate'], 100, 2)} % without the answer)"
     return (f"{label}{fault}{rtt} latency {_f(r['latency_p50_us'], 1e-3, 2)}/"
             f"{_f(r['latency_p99_us'], 1e-3, 2)} ms late/missing "
-            f"{_f(r['late_or_missing_rate'], 100, 2)} % ATE {_f(r['ATE_um'], 1, 1)} um")
+            f"{_f(r['late_or_missing_rate'], 100, 2)} %{stale} ATE {_f(r['ATE_um'], 1, 1)} um")
 
 
 def verdict(row: dict) -> list[str]:
@@ -114,7 +124,8 @@ def verdict(row: dict) -> list[str]:
         misses.append("rtt p50")
     if (b["drive_round_trip_p99_us"] or 1e9) > RTT_P99_US:
         misses.append("rtt p99")
-    if (b["late_or_missing_rate"] or 1.0) > LATE_RATE:
+    late = max(b["late_or_missing_rate"] or 1.0, b["drive_stale_rate"] or 0.0)
+    if late > LATE_RATE:
         misses.append("late")
     if b["ATE_um"] is None or sim["ATE_um"] is None or b["ATE_um"] > ATE_RATIO * sim["ATE_um"]:
         misses.append("ATE")
@@ -124,7 +135,7 @@ def verdict(row: dict) -> list[str]:
 def table(rows: list[dict]) -> str:
     """A markdown table: absolute numbers of the bridge, its ratios to the simulated stage."""
     head = ("| contour | law | fault | rtt p50 / p99 [ms] | latency p50 / p99 [ms] bridge (sim) | "
-            "late+missing [%] bridge (sim) | ATE [um] bridge / sim = ratio | "
+            "late+missing [%] bridge / drive (sim) | ATE [um] bridge / sim = ratio | "
             "floor misses [%] | targets missed |")
     lines = [head, "|" + "---|" * 9]
     for row in rows:
@@ -136,7 +147,8 @@ def table(rows: list[dict]) -> str:
             f"{_f(b['drive_round_trip_p50_us'], 1e-3, 2)} / {_f(b['drive_round_trip_p99_us'], 1e-3, 2)} | "
             f"{_f(b['latency_p50_us'], 1e-3, 2)} / {_f(b['latency_p99_us'], 1e-3, 2)} "
             f"({_f(s['latency_p50_us'], 1e-3, 2)} / {_f(s['latency_p99_us'], 1e-3, 2)}) | "
-            f"{_f(b['late_or_missing_rate'], 100, 2)} ({_f(s['late_or_missing_rate'], 100, 2)}) | "
+            f"{_f(b['late_or_missing_rate'], 100, 2)} / {_f(b['drive_stale_rate'], 100, 2)} "
+            f"({_f(s['late_or_missing_rate'], 100, 2)}) | "
             f"{_f(b['ATE_um'], 1, 1)} / {_f(s['ATE_um'], 1, 1)} = {_f(ratio, 1, 2)} | "
             f"{_f(floor['deadline_miss_rate'], 100, 2)} | {', '.join(verdict(row)) or 'none'} |")
     return "\n".join(lines)
