@@ -58,6 +58,15 @@ def rig():
     drive.sock.close()
 
 
+def serve(bridge):
+    """One service() as the spin loop calls it once the next state is due: the bridge reads
+    nothing before then (a drive's states come on its tick grid), so wait until it is."""
+    wait = (bridge.next_due_ns - time.monotonic_ns()) / 1e9
+    if wait > 0:
+        time.sleep(wait)
+    bridge.service()
+
+
 def ticks_of(bridge, messages):
     wire_origin = bridge.origin_ns // bridge.sample_ns
     return [topics.tick_of(topics.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec),
@@ -74,40 +83,43 @@ def answer(bridge, tick):
 def test_a_backlog_of_states_is_published_as_its_newest_only(rig):
     harness, drive, bridge, seen = rig
     drive.send_states(bridge, range(100, 108))          # eight states waiting: a stall
-    bridge.service()
+    serve(bridge)
     assert harness.spin_until(lambda: len(seen) >= 1)
     harness.spin_until(lambda: len(seen) > 1, timeout=0.3)
     assert ticks_of(bridge, seen) == [107]
     assert bridge.stats.superseded_states == 7 and bridge.stats.lost_states == 0
     assert seen[0].position[0] == pytest.approx(107e-6)
     drive.send_states(bridge, [108])                      # then one at a time again
-    bridge.service()
+    serve(bridge)
     assert harness.spin_until(lambda: len(seen) == 2)
     assert ticks_of(bridge, seen) == [107, 108]
 
 
 def test_while_the_controllers_answer_one_state_is_in_flight(rig):
     harness, drive, bridge, seen = rig
+    bridge.HOLD_S = 60.0                                  # no stall of this machine lets go
     drive.send_states(bridge, [10])
-    bridge.service()
+    serve(bridge)
     bridge.enabled = True
     answer(bridge, 10)                                    # commands flow from here on
     assert bridge.commands_flowing
     drive.send_states(bridge, [11])
-    bridge.service()                                      # 11 is published at once ...
+    serve(bridge)                                      # 11 is published at once ...
     drive.send_states(bridge, [12, 13])
-    bridge.service()                                      # ... 12 and 13 wait for its answer
+    serve(bridge)                                      # ... 12 and 13 wait for its answer
     assert bridge.published[0] == 11 and bridge.pending[0].tick == 13
     answer(bridge, 11)
-    bridge.service()                                      # answered: the newest goes out
+    serve(bridge)                                      # answered: the newest goes out
     assert bridge.published[0] == 13 and bridge.pending is None
     assert harness.spin_until(lambda: len(seen) == 3)
     assert ticks_of(bridge, seen) == [10, 11, 13]
     assert bridge.stats.superseded_states == 1            # 12: never published
     drive.send_states(bridge, [14])
-    bridge.service()                                      # 13 unanswered: 14 waits ...
+    serve(bridge)                                      # 13 unanswered: 14 waits ...
+    assert bridge.published[0] == 13 and bridge.pending[0].tick == 14
+    bridge.HOLD_S = DriveBridgeNode.HOLD_S
     time.sleep(bridge.HOLD_S * 1.5)
-    bridge.service()                                      # ... but not beyond HOLD_S
+    serve(bridge)                                      # ... but not beyond HOLD_S
     assert harness.spin_until(lambda: len(seen) == 4)
     assert ticks_of(bridge, seen)[-1] == 14
 
@@ -116,7 +128,7 @@ def test_states_that_no_controller_answers_are_all_published(rig):
     harness, drive, bridge, seen = rig
     for tick in range(5):                                 # disabled, nobody answering
         drive.send_states(bridge, [tick])
-        bridge.service()
+        serve(bridge)
     assert harness.spin_until(lambda: len(seen) == 5)
     assert ticks_of(bridge, seen) == [0, 1, 2, 3, 4]
 
@@ -125,7 +137,7 @@ def test_the_executor_sleeps_until_the_next_state_is_due(rig):
     harness, drive, bridge, seen = rig
     assert bridge.next_wakeup() == bridge.IDLE_POLL_S     # no state yet: look often
     drive.send_states(bridge, [50])
-    bridge.service()
+    serve(bridge)
     assert bridge.arrival_ns is not None
     now = time.monotonic_ns()
     bridge.arrival_ns = now - 50 * bridge.sample_ns       # as if state 50 arrived just now
@@ -138,20 +150,31 @@ def test_the_executor_sleeps_until_the_next_state_is_due(rig):
     assert bridge.next_wakeup() == bridge.IDLE_POLL_S
     drive.send_states(bridge, [51])                       # an arrival later than the estimate
     before = bridge.arrival_ns                            # moves it by DRIFT_NS only
-    bridge.service()
+    serve(bridge)
     assert bridge.arrival_ns == before + bridge.DRIFT_NS
+
+
+def test_nothing_is_read_before_the_next_state_is_due(rig):
+    harness, drive, bridge, seen = rig
+    drive.send_states(bridge, [30])
+    serve(bridge)
+    drive.send_states(bridge, [31])          # sent early: as no drive on its tick grid does
+    bridge.service()                         # not due yet: the socket is not even polled
+    assert bridge.drive_tick == 30 and bridge.pending is None
+    serve(bridge)
+    assert bridge.drive_tick == 31
 
 
 def test_stale_and_foreign_states_are_not_published(rig):
     harness, drive, bridge, seen = rig
     drive.send_states(bridge, [20, 21])
-    bridge.service()
+    serve(bridge)
     drive.sequence -= 2
     drive.send_states(bridge, [20, 21])                   # the same numbers again
-    bridge.service()
+    serve(bridge)
     assert bridge.stats.stale_states == 2
     drive.send_states(bridge, [22], drive_id="someone-else")
-    bridge.service()
+    serve(bridge)
     harness.spin_until(lambda: len(seen) > 1, timeout=0.3)
     assert ticks_of(bridge, seen) == [21]
     assert "wrong drive" in bridge.fault

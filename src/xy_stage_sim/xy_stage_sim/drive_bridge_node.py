@@ -127,6 +127,7 @@ class DriveBridgeNode(Node):
         self.newest: dict[str, AxisCommand] = {}
         self.pending = None                # (state, received_ns): the newest, not yet published
         self.arrival_ns: int | None = None  # monotonic time of the drive's tick 0 arriving
+        self.next_due_ns = 0               # no state can be there before (from arrival_ns)
         self.published: tuple[int, int] | None = None    # (tick, monotonic ns) of the last
         self.received_ns: dict[int, int] = {}
         self.commands_flowing = False      # commands arrived while enabled (watchdog armed)
@@ -235,25 +236,34 @@ class DriveBridgeNode(Node):
         again at the next one. The simulated stage follows the same rule: a deadline served
         late is skipped, never caught up. Held-back states are counted as superseded, and
         the ticks they stood for as missing commands."""
-        # poll(0) first: this runs after every executor turn (10-20 a tick), and an empty
-        # socket costs ~2 us instead of ~10 us for a recv that raises
+        # This runs after every executor turn (10-20 a tick): nothing to read before the
+        # drive's next state is due, and then poll(0) first (~2 us when the socket is
+        # empty; a recv that raises costs ~10 us)
+        if not self.running:
+            return
+        if time.monotonic_ns() >= self.next_due_ns:
+            self.read_states()
+        if self.pending is not None and not self.in_flight():
+            state, received = self.pending
+            self.pending = None
+            self.publish_state(state, received)
+
+    def read_states(self) -> None:
+        """Every datagram that has arrived (at most BUDGET): checked, counted, the newest
+        state kept in ``pending``."""
         for _ in range(self.BUDGET):
             if not self.running or not self.poller.poll(0):
-                break
+                return
             try:
                 data = self.sock.recv(2048)
             except OSError:   # nobody listening yet (ICMP refused): keep trying
-                break
+                return
             now = time.monotonic_ns()
             state = self.accept_state(data, now)
             if state is not None:
                 if self.pending is not None:
                     self.stats.superseded_states += 1
                 self.pending = (state, now)
-        if self.pending is not None and not self.in_flight():
-            state, received = self.pending
-            self.pending = None
-            self.publish_state(state, received)
 
     HOLD_S = 0.005           # a state in flight longer than this no longer holds the next
 
@@ -277,7 +287,7 @@ class DriveBridgeNode(Node):
         self.set_fault(reason)
         self.state_sequence = state.sequence - 1
         self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
-        self.arrival_ns = None
+        self.arrival_ns, self.next_due_ns = None, 0
         self.pending = self.published = None     # the old numbering's: never published
         self.received_ns.clear()
 
@@ -325,6 +335,8 @@ class DriveBridgeNode(Node):
                 self.arrival_ns = offset
             else:
                 self.arrival_ns += self.DRIFT_NS
+            self.next_due_ns = (self.arrival_ns + (state.tick + 1) * self.sample_ns
+                                - int(self.WAKE_EARLY_S * 1e9))
             if counting and self.first_tick is not None:     # since the first command
                 self.stats.states += 1
                 self.stats.last_ns = now
@@ -348,12 +360,13 @@ class DriveBridgeNode(Node):
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
                 self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
             msg.position = state.position
-            self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
-                                       state.position)
             msg.velocity = state.velocity
             force_constant = self.params["force_constant"]
             msg.effort = [force_constant * c for c in state.current]
-        self.state_pub.publish(msg)
+        self.state_pub.publish(msg)       # first: the controllers are waiting for it
+        with self.lock:
+            self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
+                                       state.position)
         period = state.tick // self.diag_every
         if period != self.diag_period or just_finished:
             self.diag_period = period
