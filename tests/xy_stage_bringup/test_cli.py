@@ -105,7 +105,7 @@ def no_ros(monkeypatch):
     (["--rerun", "rerun+http://127.0.0.1:99999/proxy"], "give file, none, spawn"),
     (["--drive", "tcp://127.0.0.1:5"], "drive address must look like udp://HOST:PORT"),
     (["--drive", "udp://127.0.0.1:0"], "bad port in drive address"),
-    (["--drive-id", ""], "give the drive's name"),
+    (["--drive-id", ""], "expected 1-16 printable ASCII characters"),
     (["--domain-id", "-1"], "--domain-id: -1 is outside 0..232"),
     (["--domain-id", "233"], "--domain-id: 233 is outside 0..232"),
     (["--domain-id", "300"], "--domain-id: 300 is outside 0..232"),

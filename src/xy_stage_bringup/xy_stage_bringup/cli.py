@@ -169,7 +169,7 @@ def cmd_batch(args) -> int:
     return 0
 
 
-def _seconds(text: str) -> float:
+def _positive_seconds(text: str) -> float:
     """argparse ``type=``: a duration in seconds, finite and > 0."""
     try:
         value = float(text)
@@ -182,7 +182,7 @@ def _seconds(text: str) -> float:
 
 def _drive_timeout(text: str) -> float:
     """argparse ``type=`` of --drive-timeout: the bridge's command/state watchdog range."""
-    value = _seconds(text)
+    value = _positive_seconds(text)
     low, high = 1e-3, 10.0       # BRIDGE_PARAMETERS["command_timeout"]["range"] (no rclpy here)
     if not low <= value <= high:
         raise argparse.ArgumentTypeError(f"{text} s is outside the bridge's {low:g}..{high:g} s")
@@ -212,26 +212,8 @@ def _rerun_target(text: str) -> str:
     return text
 
 
-def _drive(text: str) -> str:
-    """argparse ``type=`` of --drive: sim or udp://HOST:PORT."""
-    from xy_stage_sim.drive_protocol import parse_address
-    if text == "sim":
-        return text
-    try:
-        parse_address(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{exc}, or sim") from None
-    return text
-
-
-def _drive_id(text: str) -> str:
-    if not text.strip() or not text.isprintable():
-        raise argparse.ArgumentTypeError(f"{text!r}: give the drive's name (printable, not empty)")
-    return text
-
-
-def _new_run_folder(text: str) -> Path:
-    """argparse ``type=`` of --out: a folder that does not exist yet, in a writable place."""
+def _run_out_folder(text: str) -> Path:
+    """argparse ``type=`` of run --out: a folder that does not exist yet, in a writable place."""
     problem = run_folder_problem(Path(text))
     if problem:
         raise argparse.ArgumentTypeError(problem)
@@ -445,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
     run.add_argument("--controller", default="afsmc", choices=CONTROLLER_NAMES)
     run.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
-    run.add_argument("--out", type=_new_run_folder,
+    run.add_argument("--out", type=_run_out_folder,
                      help="run folder (must not exist; default runs/<time>-...)")
     run.add_argument("--processes", action="store_true",
                      help="one OS process per node (default: all nodes in one process)")
@@ -459,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
                      choices=("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT"),
                      help="ROS_AUTOMATIC_DISCOVERY_RANGE (default LOCALHOST: this machine "
                           "only; the others warn)")
-    run.add_argument("--timeout", type=_seconds, default=600.0,
+    run.add_argument("--timeout", type=_positive_seconds, default=600.0,
                      help="wall-clock limit of the contour, finite and > 0 [s] (default 600)")
     run.add_argument("--drive", default="sim", type=_drive,
                      help="sim (the simulated stage, default) or udp://HOST:PORT: the drive "
