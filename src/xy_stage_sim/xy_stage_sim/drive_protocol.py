@@ -40,8 +40,8 @@ import math
 import struct
 import zlib
 
-from construct import (Array, Checksum, ChecksumError, Const, ConstructError, Float64b, Int8ub,
-                       Int32ub, Int64ub, PaddedString, RawCopy, Struct, this)
+from construct import (Array, Checksum, Const, Float64b, Int8ub, Int32ub, Int64ub, PaddedString,
+                       RawCopy, Struct, this)
 
 MAGIC = b"XYD1"
 STATE, COMMAND = 1, 2
