@@ -183,21 +183,19 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(lockstep_run, tmp_path, caps
     assert list(tmp_path.iterdir()) == []
 
 
-def test_no_room_for_the_recording_is_found_before_rerun_writes(lockstep_run, tmp_path,
-                                                                monkeypatch):
-    """Rerun's file writer can hang for ever once the disk is full: it is not started
-    unless there is room for the recording."""
-    import collections
+def test_a_full_disk_while_the_recording_is_written_leaves_nothing(lockstep_run, tmp_path,
+                                                                  monkeypatch):
+    """The recording is made in memory and written whole (Rerun's own file writer could
+    hang once the disk was full): a full disk there is one error, and nothing is left."""
+    import errno
+    import os
 
     import xy_stage_bringup.rerun_sink as rerun_sink
-    import xy_stage_bringup.resim as resim
     from xy_stage_bringup.outputs import WriteFailed
 
-    def never(*args, **kwargs):
-        raise AssertionError("rerun was started")
-    monkeypatch.setattr(rerun_sink, "rrd_from_bag", never)
-    usage = collections.namedtuple("usage", "total used free")
-    monkeypatch.setattr(resim.shutil, "disk_usage", lambda path: usage(10 ** 9, 10 ** 9, 1000))
+    def full(path, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    monkeypatch.setattr(rerun_sink, "write_bytes_atomic", full)
     with pytest.raises(WriteFailed, match="no space left on device"):
         resimulate(lockstep_run, out=tmp_path / "x", rerun=True)
     assert list(tmp_path.iterdir()) == []

@@ -270,14 +270,16 @@ from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
 
 
 def test_a_sweep_beyond_the_memory_budget_is_refused_with_the_estimate():
+    from afsmc_controller.controller import CONTROLLER_NAMES
     from xy_stage_bringup.sweep import MEMORY_BUDGET, estimated_memory, max_scenarios
+    laws = len(CONTROLLER_NAMES)                       # the default: every law
     with pytest.raises(SweepError) as info:
-        SweepSpec(scenarios=10 ** 9)                    # 3 controllers
-    need = estimated_memory(10 ** 9, 3)
+        SweepSpec(scenarios=10 ** 9)
+    need = estimated_memory(10 ** 9, laws)
     assert f"would need ~{need / 1e9:.3g} GB of memory" in str(info.value)
-    assert f"at most {max_scenarios(3)} scenarios" in str(info.value)
-    largest = max_scenarios(3)
-    assert estimated_memory(largest, 3) <= MEMORY_BUDGET < estimated_memory(largest + 1, 3)
+    assert f"at most {max_scenarios(laws)} scenarios" in str(info.value)
+    largest = max_scenarios(laws)
+    assert estimated_memory(largest, laws) <= MEMORY_BUDGET < estimated_memory(largest + 1, laws)
     SweepSpec(scenarios=largest)                        # the largest one that fits is fine
     with pytest.raises(SweepError, match="at most"):
         SweepSpec(scenarios=largest + 1)
