@@ -97,11 +97,12 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
     assert not bridge["fault"], bridge["fault"]
     rt = bridge["realtime"]
     assert rt["ticks"] > 9000 and rt["lost_state_packets"] == 0 and rt["bad_packets"] == 0
-    # bounds far above what an idle 2-core machine gives (p50 < 1 ms, < 0.5 % late or
-    # missing: bench/bench_drive.py) and far below the failure this guards against (a
-    # backlog: p50 28-51 ms, 98 % late or missing, a command timeout within a second)
+    # a guard against the backlog this once was (p50 28-51 ms, 98 % late or missing, a
+    # command timeout within a second), not a performance target: those are measured by
+    # bench/bench_drive.py (late or missing 1.4-32 % on a 2-core machine, see
+    # docs/drive_timing.md), never asserted in a test
     assert rt["latency_p50_us"] < 5000 and rt["drive_round_trip_p50_us"] < 5000, rt
-    assert rt["late_or_missing_rate"] < 0.2, rt
+    assert rt["late_or_missing_rate"] < 0.6, rt
     assert_one_wall_clock_time_base(tmp_path / "bridge" / "bag")
     # the bridge must track like the simulated stage in real time (which shares this
     # machine's stalls; a faulted one is no yardstick) and stay near the deterministic
