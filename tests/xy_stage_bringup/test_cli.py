@@ -10,8 +10,7 @@ import pytest
 
 from xy_stage_bringup.cli import main
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
+from support.disk_tools import fill, no_space_on_fsync, tiny_tmpfs
 
 
 def test_batch_prints_the_table_and_writes_json(tmp_path, capsys):

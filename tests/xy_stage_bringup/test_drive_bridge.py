@@ -2,7 +2,6 @@
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import rclpy
@@ -13,8 +12,7 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy, free_udp_port
 from xy_stage_sim.drive_bridge_node import BRIDGE_PARAMETERS, DriveBridgeNode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import assert_one_wall_clock_time_base  # noqa: E402
+from support.bag_tools import assert_one_wall_clock_time_base
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
 # that repeats three times is real, a single one may be the machine.

@@ -19,8 +19,7 @@ from xy_stage_bringup.metrics import tracking_metrics
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_bringup.presets import load_preset
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import assert_one_wall_clock_time_base  # noqa: E402
+from support.bag_tools import assert_one_wall_clock_time_base
 
 
 def graph_run(preset_path, out, controller="afsmc", contour="star", **kwargs):

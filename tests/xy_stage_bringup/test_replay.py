@@ -1,6 +1,5 @@
 """Replay: a replayed bag, recorded again, has the original's messages, order and stamps."""
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -10,9 +9,8 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.recorder import RecorderNode
 from xy_stage_bringup.replay import check_rate, replay
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import copy_bag_without  # noqa: E402
-from ros_harness import Harness  # noqa: E402
+from support.bag_tools import copy_bag_without
+from support.ros_harness import Harness
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
 # that repeats three times is real, a single one may be the machine.

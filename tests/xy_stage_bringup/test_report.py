@@ -225,11 +225,8 @@ def test_sigterm_during_a_report_leaves_nothing(lockstep_run, tmp_path):
 # --- a full disk, and an --out that cannot be written -------------------------------------
 
 import os  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from disk_tools import fill, tiny_tmpfs  # noqa: E402
+from support.disk_tools import fill, tiny_tmpfs  # noqa: E402
 
 
 def report_cli(preset, out):

@@ -405,10 +405,8 @@ def test_a_full_disk_is_an_os_error_and_leaves_no_recording(star_run, tmp_path):
     # Rerun's own file sink hung in close() on a full disk: the recording is made in memory
     # and written whole, so a full disk is a plain ENOSPC and nothing is left
     import errno
-    import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from disk_tools import tiny_tmpfs
+    from support.disk_tools import tiny_tmpfs
 
     with tiny_tmpfs(tmp_path / "tiny", size="64k") as folder:
         with pytest.raises(OSError) as caught:

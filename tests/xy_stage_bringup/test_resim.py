@@ -2,7 +2,6 @@
 import json
 import shutil
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,7 @@ from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.resim import resimulate
 from xy_stage_bringup.runs import load_run
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import copy_bag_without, rechunk_mcap  # noqa: E402
+from support.bag_tools import copy_bag_without, rechunk_mcap
 
 
 def fields(bag, topic, names):
@@ -169,8 +167,7 @@ def test_sigterm_during_resim_leaves_nothing(lockstep_run, tmp_path):
 
 # --- a full disk --------------------------------------------------------------------------
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
+from support.disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
 
 
 def test_a_full_disk_is_one_line_and_leaves_nothing(lockstep_run, tmp_path, capsys,

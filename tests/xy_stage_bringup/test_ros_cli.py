@@ -1,7 +1,5 @@
 """The graph as the ros2 CLI sees it, through the same rclpy graph calls it makes:
 `ros2 node list`, `ros2 topic list -t`, `ros2 topic info -v`, `ros2 param list`."""
-import sys
-from pathlib import Path
 
 import pytest
 from rcl_interfaces.srv import DescribeParameters, ListParameters
@@ -13,8 +11,7 @@ from xy_stage_bringup.bag import recorded_topics
 from xy_stage_bringup.recorder import RecorderNode
 from xy_stage_sim.stage_node import StageNode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_harness import Harness  # noqa: E402
+from support.ros_harness import Harness
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
 # that repeats three times is real, a single one may be the machine.

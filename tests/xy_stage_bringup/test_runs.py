@@ -1,8 +1,6 @@
 """Runs as data: a recorded run folder or bag reads into the batch layout with the batch's numbers."""
 import json
 import shutil
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +10,7 @@ from xy_stage_bringup.batch import COLUMN, run_case
 from xy_stage_bringup.presets import load_preset
 from xy_stage_bringup.runs import load_run
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_tools import copy_bag_without, rewrite_bag  # noqa: E402
+from support.bag_tools import copy_bag_without, rewrite_bag
 
 
 def test_run_folder_equals_the_batch_case(lockstep_run, short_preset):
@@ -89,7 +86,7 @@ def test_a_killed_run_folder_is_still_read(lockstep_run, tmp_path):
 
 def test_joint_states_of_other_tools(lockstep_run, short_preset, tmp_path):
     """Joints in another order are found by name; no velocity is NaN; unknown joints fail."""
-    from bag_tools import rewrite_bag
+    from support.bag_tools import rewrite_bag
 
     def swapped(msg):
         msg.name = ["y", "x"]

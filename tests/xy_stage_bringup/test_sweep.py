@@ -263,10 +263,8 @@ def test_cli_workers_default_to_the_cpu_count(short_preset, capsys):
 
 # --- bounded before anything is drawn; every flag checked; a full disk -------------------
 
-from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
+from support.disk_tools import fill, no_space_on_fsync, tiny_tmpfs  # noqa: E402
 
 
 def test_a_sweep_beyond_the_memory_budget_is_refused_with_the_estimate():

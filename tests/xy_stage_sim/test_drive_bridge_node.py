@@ -6,9 +6,7 @@ the bridge looks (loopback delivers a datagram before ``sendto`` returns), so wh
 drive emulator and the whole graph: tests/xy_stage_bringup/test_drive_bridge.py.
 """
 import socket
-import sys
 import time
-from pathlib import Path
 
 import pytest
 from sensor_msgs.msg import JointState
@@ -19,8 +17,7 @@ from stage_interfaces.msg import AxisCommand
 from xy_stage_sim import drive_protocol as proto
 from xy_stage_sim.drive_bridge_node import DriveBridgeNode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_harness import Harness  # noqa: E402
+from support.ros_harness import Harness
 
 
 class FakeDrive:

@@ -1,7 +1,5 @@
 """The stage node against the drive contract: enable, faults with reasons, reset, timeouts."""
 import math
-import sys
-from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -13,8 +11,7 @@ from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS
 from stage_interfaces.msg import AxisCommand
 from xy_stage_sim.stage_node import StageNode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_harness import Harness  # noqa: E402
+from support.ros_harness import Harness
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
 # that repeats three times is real, a single one may be the machine.
