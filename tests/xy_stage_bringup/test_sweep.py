@@ -184,8 +184,9 @@ def sweep_args(argv):
 
 
 def sweep_cli(argv):
-    args = sweep_args(argv)
-    return args.func(args)
+    """``xystage sweep ARGV`` as the command line runs it (errors handled by cli.main)."""
+    from xy_stage_bringup.cli import main
+    return main(["sweep", *argv])
 
 
 def test_cli_writes_json_plot_and_summary(short_preset, tmp_path, capsys):

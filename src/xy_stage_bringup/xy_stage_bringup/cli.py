@@ -525,7 +525,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from contour_planner.contours import ContourError
     from xy_stage_bringup.files import is_no_space, no_space_message
-    from xy_stage_bringup.outputs import OutputError, os_error_in
+    from xy_stage_bringup.outputs import OutputError, WriteFailed, os_error_in
     from xy_stage_bringup.presets import PresetError
     from xy_stage_bringup.ros_env import DomainError
 
@@ -545,6 +545,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("xystage: interrupted", file=sys.stderr)
         return 130
+    except WriteFailed as exc:          # resim, report, sweep removed what they had begun
+        print(f"xystage: error: {exc}; nothing was written", file=sys.stderr)
+        return 1
     except Exception as exc:            # the last resort for a full disk: one line, exit 1
         error = os_error_in(exc)
         if error is None or not is_no_space(error):

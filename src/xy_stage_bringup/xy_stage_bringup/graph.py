@@ -447,19 +447,6 @@ def expected_counts(nodes: dict) -> dict:
     return counts
 
 
-def write_parameters_atomic(path: Path, nodes: dict) -> None:
-    """``presets.write_parameter_file`` whole or not at all: a temporary name, flushed to
-    disk, then renamed into place."""
-    temporary = path.with_name(f".{path.name}.part")
-    try:
-        write_parameter_file(temporary, nodes)
-        with open(temporary, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-
-
 def run_graph(opts: RunOptions) -> dict:
     """Run the graph once; returns the summary (also written to ``summary.json``).
 
@@ -503,7 +490,7 @@ def _make_run_folder(out: Path, nodes: dict, keep: Path) -> Path:
         _remove_run_folder(out.parent, keep)
         raise OutputError(os_error_text(exc, out)) from exc
     try:
-        write_parameters_atomic(params_file, nodes)
+        write_parameter_file(params_file, nodes)
     except OSError as exc:
         _remove_run_folder(out, keep)
         raise OutputError(os_error_text(exc, params_file)) from exc

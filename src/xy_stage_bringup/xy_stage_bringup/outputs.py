@@ -170,6 +170,23 @@ class WriteFailed(Exception):
         return write_failure(self.error, self.path)
 
 
+@contextlib.contextmanager
+def writing(out: str | Path, keep: tuple = ()):
+    """A failed write inside the block (an OSError, or an error a writer raised because of
+    one) becomes ``WriteFailed(out, error)``; ``cli.main`` prints it in one line, exit 1.
+    Errors of the types in ``keep`` (bad input) pass unchanged. What the block had begun is
+    its own to remove (``staged_folder``)."""
+    try:
+        yield
+    except (WriteFailed, *keep):
+        raise
+    except Exception as exc:
+        error = os_error_in(exc)
+        if error is None:
+            raise
+        raise WriteFailed(out, error) from exc
+
+
 def write_failure(exc: OSError, path: str | Path) -> str:
     """One line for an OSError while writing ``path``: no space left on its device, or
     the file the error names (else ``path``) and the system's reason."""

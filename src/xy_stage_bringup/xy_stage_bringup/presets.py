@@ -32,6 +32,7 @@ from contour_planner.contours import Arc, Contour
 from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
 from stage_contract.schema import check_value
 from xy_stage_sim.parameters import axis_plant, stage_parameter_schema
+from xy_stage_bringup.files import write_text_atomic
 from xy_stage_sim.plant import AxisPlant
 
 NODE_SCHEMAS = {
@@ -360,7 +361,8 @@ def load_preset(name_or_path: str | Path) -> Preset:
 
 
 def write_parameter_file(path: Path, nodes: dict) -> None:
-    """Write resolved node parameters ({node: {flat.name: value}}) as a ROS 2 parameter file."""
+    """Write resolved node parameters ({node: {flat.name: value}}) as a ROS 2 parameter file,
+    whole or not at all (``files.write_text_atomic``)."""
     document = {}
     for node, values in nodes.items():
         tree: dict = {}
@@ -377,5 +379,5 @@ def write_parameter_file(path: Path, nodes: dict) -> None:
     # quote every string value: rcl's parser reads a bare y or n as a bool
     Dumper.add_representer(str, lambda d, v: d.represent_scalar("tag:yaml.org,2002:str", v,
                                                                  style='"'))
-    path.write_text("# resolved parameters of this run (ROS 2 parameter file)\n"
-                    + yaml.dump(document, Dumper=Dumper, sort_keys=False))
+    write_text_atomic(path, "# resolved parameters of this run (ROS 2 parameter file)\n"
+                      + yaml.dump(document, Dumper=Dumper, sort_keys=False))

@@ -29,7 +29,7 @@ import numpy as np
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_bringup.files import write_text_atomic
-from xy_stage_bringup.outputs import check_new_folder, os_error_in, staged_folder, write_failure
+from xy_stage_bringup.outputs import check_new_folder, staged_folder, writing
 from xy_stage_bringup.presets import NODE_SCHEMAS
 from xy_stage_bringup.runs import Run
 from xy_stage_sim.plant import AxisPlant
@@ -501,37 +501,31 @@ def cmd_report(args) -> int:
     out = Path(args.out) if args.out else Path("reports") / \
         datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     try:                    # PresetError and OutputError are ValueErrors
-        check_output_folder(out)        # before any run is read or simulated
-        check_new_folder(out, "--out", empty_ok=True)          # and that it can be written
-        if args.batch:
-            runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
-                              args.controllers or CONTROLLER_NAMES, progress)
-            title = f"Batch report: preset {runs[0].preset.name}"
-        else:
-            fallback = None if args.preset is None else load_preset(args.preset)
-            runs = []
-            with tqdm(args.runs, desc="reading runs", unit="run", disable=not progress,
-                      file=sys.stderr) as bar:     # closed before an error is printed
-                for path in bar:
-                    runs.append(load_run(path, fallback))
-            note = unused_preset_note(args.preset, fallback, runs)
-            if note:
-                print(f"xystage report: note: {note}", file=sys.stderr)
-            title = f"Report of {len(runs)} run(s)"
-        report = write_report(runs, out, title, progress)
+        with writing(out, keep=(BagError, ValueError)):   # a full disk: WriteFailed
+            check_output_folder(out)        # before any run is read or simulated
+            check_new_folder(out, "--out", empty_ok=True)          # and that it can be written
+            if args.batch:
+                runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
+                                  args.controllers or CONTROLLER_NAMES, progress)
+                title = f"Batch report: preset {runs[0].preset.name}"
+            else:
+                fallback = None if args.preset is None else load_preset(args.preset)
+                runs = []
+                with tqdm(args.runs, desc="reading runs", unit="run", disable=not progress,
+                          file=sys.stderr) as bar:     # closed before an error is printed
+                    for path in bar:
+                        runs.append(load_run(path, fallback))
+                note = unused_preset_note(args.preset, fallback, runs)
+                if note:
+                    print(f"xystage report: note: {note}", file=sys.stderr)
+                title = f"Report of {len(runs)} run(s)"
+            report = write_report(runs, out, title, progress)
     except (BagError, ValueError) as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:    # Ctrl-C or SIGTERM: write_report removed its folder
         print("xystage report: interrupted; nothing was written", file=sys.stderr)
         return 130
-    except Exception as exc:     # the file system (a full disk): write_report removed it too
-        error = os_error_in(exc)
-        if error is None:
-            raise
-        print(f"xystage: error: {write_failure(error, out)}; nothing was written",
-              file=sys.stderr)
-        return 1
     table = json.loads((report.parent / "table.json").read_text())
     for column in table["columns"]:
         values = [table["cells"][column][c]["ATE_um"] for c in table["contours"]

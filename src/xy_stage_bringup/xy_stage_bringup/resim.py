@@ -30,7 +30,7 @@ from stage_contract import topics
 from xy_stage_bringup.bag import BagError, BagReader, deserializer, recorded_topics, typestore
 from xy_stage_bringup.batch import COLUMN, simulate_reference
 from xy_stage_bringup.files import write_json_atomic
-from xy_stage_bringup.outputs import WriteFailed, check_new_folder, os_error_in, staged_folder
+from xy_stage_bringup.outputs import check_new_folder, staged_folder, writing
 from xy_stage_bringup.presets import Preset, load_preset, write_parameter_file
 from xy_stage_bringup.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
                                    trace_from_bag)
@@ -225,7 +225,7 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     trace[:, COLUMN["t"]] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
     # build the folder beside its final place and move it there whole: a failure (a full
     # disk, a signal) leaves nothing under the name the user gave (outputs.staged_folder)
-    try:
+    with writing(out):                  # a full disk: WriteFailed
         with staged_folder(out) as work:
             nodes = {node: dict(values) for node, values in preset.nodes.items()}
             for axis in topics.AXES:
@@ -259,11 +259,6 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
                 from xy_stage_bringup.rerun_sink import rrd_from_bag
                 rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
             write_json_atomic(work / "summary.json", summary)
-    except Exception as exc:            # the file system: a full disk, say
-        error = os_error_in(exc)
-        if error is None:
-            raise
-        raise WriteFailed(out, error) from exc
     return summary
 
 
@@ -297,8 +292,5 @@ def cmd_resim(args) -> int:
     except KeyboardInterrupt:
         print("xystage resim: interrupted; nothing was written", file=sys.stderr)
         return 130
-    except WriteFailed as exc:       # a full disk, say: resimulate removed what it wrote
-        print(f"xystage: error: {exc}; nothing was written", file=sys.stderr)
-        return 1
     print(format_comparison(summary))
     return 0

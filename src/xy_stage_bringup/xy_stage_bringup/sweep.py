@@ -52,8 +52,7 @@ from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES, ContourError
 from xy_stage_bringup.batch import contour_reference, simulate_reference, trace_metrics
 from xy_stage_bringup.files import write_text_atomic
-from xy_stage_bringup.outputs import (OutputError, check_new_folder, os_error_in, staged_folder,
-                                      write_failure)
+from xy_stage_bringup.outputs import OutputError, check_new_folder, staged_folder, writing
 from xy_stage_bringup.presets import Preset, PresetError, load_preset
 from xy_stage_sim.parameters import AXIS_PARAMETERS
 from xy_stage_sim.plant import AxisPlant
@@ -807,15 +806,8 @@ def _cmd_sweep(args) -> int:
                 f"Command: `{command}`\n\nSpec: `{json.dumps(spec.as_dict())}`\n\n"
                 "Per controller over every scenario: median / p95 / worst (max); "
                 "`sweep.json` names the worst scenario of each metric.\n\n" + table)
-        try:
+        with writing(out):          # a full disk: WriteFailed, one line from cli.main
             written = write_outputs(out, document, rows, text)
-        except Exception as exc:
-            error = os_error_in(exc)
-            if error is None:
-                raise
-            print(f"xystage: error: {write_failure(error, out)}; nothing was written",
-                  file=sys.stderr)
-            return 1
         for path in written:
             print(f"wrote {path}")
     return 0
