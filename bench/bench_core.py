@@ -22,8 +22,8 @@ import numpy as np
 
 from afsmc_controller.controller import controller_step, initial_adaptive_state
 from afsmc_controller.estimator import initial_estimator_state
-from xy_stage_bringup.batch import run_batch
-from xy_stage_bringup.presets import load_preset
+from xy_stage_analysis.batch import run_batch
+from xy_stage_analysis.presets import load_preset
 from xy_stage_sim.plant import initial_sensor, initial_state, measure, plant_step
 
 

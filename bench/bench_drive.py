@@ -53,8 +53,8 @@ def start_emulator(port: int, contour: str) -> subprocess.Popen:
 
 def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
     from xy_stage_bringup.graph import RunOptions, run_graph
-    from xy_stage_bringup.presets import load_preset
-    from xy_stage_bringup.udp_fault_proxy import free_udp_port
+    from xy_stage_analysis.presets import load_preset
+    from xy_stage_drive.fault_proxy import free_udp_port
     emulator = None
     if drive == "udp":
         port = free_udp_port()
@@ -155,10 +155,10 @@ def table(rows: list[dict]) -> str:
 
 
 def fault_injection() -> list[str]:
-    from xy_stage_bringup.conformance import BridgeLink
-    from xy_stage_bringup.presets import load_preset
-    from xy_stage_bringup.udp_fault_proxy import UdpFaultProxy
-    from xy_stage_sim.drive_emulator import DriveEmulator
+    from xy_stage_drive.conformance import BridgeLink
+    from xy_stage_analysis.presets import load_preset
+    from xy_stage_drive.fault_proxy import UdpFaultProxy
+    from xy_stage_drive.emulator import DriveEmulator
 
     cases = [
         ("all commands dropped", lambda p, t, b: setattr(p.to_drive, "drop", 1.0)),
@@ -255,7 +255,7 @@ def main() -> None:
           f"{faults}/{len(rows)}; simulated-stage runs with a fault: "
           f"{sum(bool(r['sim']['fault']) for r in rows)}/{len(rows)}")
     if args.json:
-        from xy_stage_bringup.files import write_json_atomic
+        from xy_stage_analysis.files import write_json_atomic
         write_json_atomic(Path(args.json), rows)
     if not args.no_faults:
         print("\nfault injection (from steady motion at 1 A on x):")

@@ -44,7 +44,7 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None):
     from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS,
                                     STATE_QOS)
     from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
-    from xy_stage_bringup.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
+    from xy_stage_analysis.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
 
     def stamp(tick: int) -> Time:
         return Time(sec=tick // 1000, nanosec=(tick % 1000) * 1_000_000)

@@ -59,7 +59,7 @@ def main() -> None:
     from bench_floor import measure_floor
 
     from xy_stage_bringup.graph import RunOptions, run_graph
-    from xy_stage_bringup.presets import load_preset
+    from xy_stage_analysis.presets import load_preset
 
     preset = load_preset("reference")
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))

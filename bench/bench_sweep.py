@@ -20,8 +20,8 @@ import os
 import platform
 import time
 
-from xy_stage_bringup.presets import load_preset
-from xy_stage_bringup.sweep import SweepSpec, local_executor, run_sweep, warm_up
+from xy_stage_analysis.presets import load_preset
+from xy_stage_analysis.sweep import SweepSpec, local_executor, run_sweep, warm_up
 
 
 def timed_sweep(preset, spec, workers: int, kind: str) -> tuple[float, list[dict]]:

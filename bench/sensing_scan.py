@@ -27,8 +27,8 @@ import numpy as np
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from afsmc_controller.estimator import estimate, initial_estimator_state, record_input
-from xy_stage_bringup.batch import run_batch
-from xy_stage_bringup.presets import Preset, load_preset
+from xy_stage_analysis.batch import run_batch
+from xy_stage_analysis.presets import Preset, load_preset
 from xy_stage_sim.plant import V, X, initial_sensor, initial_state, measure, plant_step
 
 

@@ -22,8 +22,8 @@ import json
 
 import numpy as np
 
-from xy_stage_bringup.batch import run_batch
-from xy_stage_bringup.presets import Preset, load_preset
+from xy_stage_analysis.batch import run_batch
+from xy_stage_analysis.presets import Preset, load_preset
 
 # name -> the controller parameters (both axes) that the change copies from tuned.yaml
 CHANGES = {

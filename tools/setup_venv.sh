@@ -11,7 +11,7 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 venv="$root/.venv"
-py_packages=(xy_stage_sim afsmc_controller contour_planner xy_stage_bringup)
+py_packages=(stage_contract xy_stage_sim afsmc_controller contour_planner xy_stage_analysis xy_stage_drive xy_stage_bringup)
 
 inputs_digest() {
   {
@@ -63,6 +63,9 @@ AMENT_PREFIX_PATH="$venv" PATH="$venv/bin:$PATH" cmake -S src/stage_interfaces -
   && cmake --install "$build" >>"$build.log" 2>&1 \
   || { echo "setup: building stage_interfaces failed; the log is $build.log:" >&2; tail -n 30 "$build.log" >&2; exit 1; }
 
+# stage_contract was once installed by stage_interfaces' CMake; a copy left in a venv of
+# that layout would shadow the editable package
+rm -rf "$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/stage_contract"
 for p in "${py_packages[@]}"; do
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
     --no-deps --no-build-isolation -e "src/$p"

@@ -11,6 +11,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>stage_interfaces</exec_depend>
 
+  <exec_depend>stage_contract</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

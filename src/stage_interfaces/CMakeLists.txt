@@ -15,9 +15,6 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES builtin_interfaces std_msgs
 )
 
-# The drive contract in code (topic names, QoS, parameter helpers): one place that the
-# stage, the controllers, the planner, the recorder and every drive bridge use.
-ament_python_install_package(stage_contract)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -15,6 +15,9 @@
   <exec_depend>stage_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
 
+  <exec_depend>stage_contract</exec_depend>
+  <exec_depend>xy_stage_analysis</exec_depend>
+  <exec_depend>xy_stage_drive</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "xy_stage_bringup"
@@ -11,14 +9,13 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="xy-stage developers",
     maintainer_email="dev@xy-stage.invalid",
     description=(
-        "Entrypoint (xystage), presets, batch engine, metrics, recorder and replay of the xy-stage SIL graph."
+        "The xy-stage SIL graph: the xystage entrypoint, graph runner, recorder and replay."
     ),
     license="Apache-2.0",
     entry_points={"console_scripts": ["xystage = xy_stage_bringup.cli:main"]},

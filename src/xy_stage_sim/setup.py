@@ -20,6 +20,5 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "stage_node = xy_stage_sim.stage_node:main",
-        "drive_bridge_node = xy_stage_sim.drive_bridge_node:main",
     ]},
 )

@@ -4,7 +4,7 @@ import time
 
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from xy_stage_bringup.bag import typestore
+from xy_stage_analysis.bag import typestore
 
 
 def copy_bag_without(source, target, topic, drop=None):

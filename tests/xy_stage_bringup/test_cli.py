@@ -320,7 +320,7 @@ def test_standard_output_on_a_full_disk_is_one_line(tmp_path):
 
 
 def test_no_space_anywhere_is_one_line_and_exit_1(monkeypatch, capsys):
-    import xy_stage_bringup.presets as presets
+    import xy_stage_analysis.presets as presets
 
     def full():
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "/somewhere/file")
@@ -416,7 +416,7 @@ def test_replay_refuses_a_topic_given_twice(tmp_path, capsys):
 
 
 def test_resim_out_is_checked_before_the_bag_is_read(tmp_path, capsys, monkeypatch):
-    import xy_stage_bringup.resim as resim
+    import xy_stage_analysis.resim as resim
 
     def started(*args, **kwargs):
         raise AssertionError("the re-simulation started")

@@ -13,11 +13,11 @@ import pytest
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from stage_contract import topics
-from xy_stage_bringup.bag import read_messages, recorded_topics
-from xy_stage_bringup.batch import COLUMN, run_case
-from xy_stage_bringup.metrics import tracking_metrics
+from xy_stage_analysis.bag import read_messages, recorded_topics
+from xy_stage_analysis.batch import COLUMN, run_case
+from xy_stage_analysis.metrics import tracking_metrics
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
-from xy_stage_bringup.presets import load_preset
+from xy_stage_analysis.presets import load_preset
 
 from support.bag_tools import assert_one_wall_clock_time_base
 
@@ -443,7 +443,7 @@ def test_a_stage_switched_off_from_outside_is_the_outcome(make_preset, tmp_path,
 # ---------------------------------------------------------------- whatever happens at the end
 
 def test_sigint_while_the_rrd_is_written_keeps_the_summary(short_preset, tmp_path, monkeypatch):
-    from xy_stage_bringup import rerun_sink
+    from xy_stage_analysis import rerun_sink
     original = rerun_sink.rrd_from_bag
 
     def interrupted_while_writing(*args, **kwargs):
@@ -538,7 +538,7 @@ def test_no_space_for_the_bag_fails_the_run_in_one_line(short_preset, tmp_path, 
 @pytest.mark.parametrize("where", ["summary", "rrd"])
 def test_no_space_at_the_end_never_leaves_a_finished_summary(short_preset, tmp_path,
                                                              monkeypatch, capfd, where):
-    from xy_stage_bringup import files, rerun_sink
+    from xy_stage_analysis import files, rerun_sink
     from xy_stage_bringup.cli import main
     out = tmp_path / "run"
     if where == "summary":

@@ -3,9 +3,9 @@ import sys
 
 import pytest
 
-from xy_stage_bringup.bag import BagError
+from xy_stage_analysis.bag import BagError
 from xy_stage_bringup.graph import RunOptions, run_graph
-from xy_stage_bringup.presets import load_preset
+from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup.recorder import RecorderNode
 from xy_stage_bringup.replay import check_rate, replay
 

@@ -7,7 +7,7 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from afsmc_controller.controller_node import ControllerNode
 from contour_planner.planner_node import PlannerNode
-from xy_stage_bringup.bag import recorded_topics
+from xy_stage_analysis.bag import recorded_topics
 from xy_stage_bringup.recorder import RecorderNode
 from xy_stage_sim.stage_node import StageNode
 

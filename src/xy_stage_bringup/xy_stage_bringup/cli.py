@@ -79,7 +79,7 @@ def _drive(text: str) -> str:
     """``sim`` or ``udp://HOST:PORT`` (port 1-65535)."""
     if text == "sim":
         return text
-    from xy_stage_sim.drive_protocol import parse_address
+    from xy_stage_drive.protocol import parse_address
     try:
         host, _ = parse_address(text)
     except ValueError as exc:
@@ -100,7 +100,7 @@ def _topics(text: str) -> str:
 
 def _new_run_folder(text: str) -> str:
     """``resim --out``: a folder that does not exist yet, where one can be made."""
-    from xy_stage_bringup.outputs import OutputError, check_new_folder
+    from xy_stage_analysis.outputs import OutputError, check_new_folder
     try:
         check_new_folder(Path(text), "--out", empty_ok=False)
     except OutputError as exc:
@@ -132,10 +132,10 @@ def format_table(preset: str, cases: list[dict], seconds: float | None = None) -
 
 
 def cmd_batch(args) -> int:
-    from xy_stage_bringup.batch import run_batch
-    from xy_stage_bringup.files import write_json_atomic
-    from xy_stage_bringup.outputs import OutputError, check_new_file, write_failure
-    from xy_stage_bringup.presets import load_preset
+    from xy_stage_analysis.batch import run_batch
+    from xy_stage_analysis.files import write_json_atomic
+    from xy_stage_analysis.outputs import OutputError, check_new_file, write_failure
+    from xy_stage_analysis.presets import load_preset
 
     preset = load_preset(args.preset)
     for contour in args.contours:       # sizes and travel, before any case runs
@@ -255,7 +255,7 @@ def run_option_problem(args) -> str:
 def cmd_run(args) -> int:
     import datetime
 
-    from xy_stage_bringup.presets import load_preset
+    from xy_stage_analysis.presets import load_preset
     from xy_stage_bringup.ros_env import DomainError, isolate, requested_domain
 
     preset = load_preset(args.preset)
@@ -346,8 +346,8 @@ def format_summary(s: dict) -> str:
 def cmd_drive_emulator(args) -> int:
     import signal
 
-    from xy_stage_bringup.presets import load_preset
-    from xy_stage_sim.drive_emulator import DriveEmulator
+    from xy_stage_analysis.presets import load_preset
+    from xy_stage_drive.emulator import DriveEmulator
 
     preset = load_preset(args.preset)
     values = dict(preset.nodes["/stage"])
@@ -376,7 +376,7 @@ def cmd_drive_emulator(args) -> int:
 
 
 def cmd_conformance(args) -> int:
-    from xy_stage_bringup.conformance import format_report, run_conformance
+    from xy_stage_drive.conformance import format_report, run_conformance
     from xy_stage_bringup.ros_env import isolate
 
     isolate(args.domain_id)
@@ -388,8 +388,8 @@ def cmd_conformance(args) -> int:
 def cmd_resim(args) -> int:
     """``xystage resim``; without --out, runs/ is checked to be writable before the work
     (with --out, its parser type checks the folder)."""
-    from xy_stage_bringup.outputs import check_writable_folder, nearest_existing
-    from xy_stage_bringup.resim import cmd_resim as resim
+    from xy_stage_analysis.outputs import check_writable_folder, nearest_existing
+    from xy_stage_analysis.resim import cmd_resim as resim
 
     if args.out is None:
         check_writable_folder(nearest_existing(Path("runs")), "runs/ (the default --out)")
@@ -397,7 +397,7 @@ def cmd_resim(args) -> int:
 
 
 def cmd_presets(args) -> int:
-    from xy_stage_bringup.presets import available_presets, find_preset
+    from xy_stage_analysis.presets import available_presets, find_preset
 
     for name in available_presets():
         print(f"{name:<12} {find_preset(name)}")
@@ -503,9 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="write recording.rrd (default) or not")
     resim.set_defaults(func=cmd_resim)
 
-    from xy_stage_bringup.report import add_report_parser
+    from xy_stage_analysis.report import add_report_parser
     add_report_parser(sub, CONTOUR_NAMES, CONTROLLER_NAMES, _names)
-    from xy_stage_bringup.sweep import add_sweep_parser
+    from xy_stage_analysis.sweep import add_sweep_parser
     add_sweep_parser(sub)
 
     conf = sub.add_parser("conformance", help="check a running drive against the drive contract")
@@ -524,9 +524,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from contour_planner.contours import ContourError
-    from xy_stage_bringup.files import is_no_space, no_space_message
-    from xy_stage_bringup.outputs import OutputError, WriteFailed, os_error_in
-    from xy_stage_bringup.presets import PresetError
+    from xy_stage_analysis.files import is_no_space, no_space_message
+    from xy_stage_analysis.outputs import OutputError, WriteFailed, os_error_in
+    from xy_stage_analysis.presets import PresetError
     from xy_stage_bringup.ros_env import DomainError
 
     # SIGTERM ends a command as Ctrl-C does: its clean-up runs (run and replay set their own

@@ -30,9 +30,9 @@ from pathlib import Path
 
 
 from stage_contract import topics
-from xy_stage_bringup import files
-from xy_stage_bringup.bag import BagError, BagReader, recorded_topics
-from xy_stage_bringup.presets import Preset, write_parameter_file
+from xy_stage_analysis import files
+from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
+from xy_stage_analysis.presets import Preset, write_parameter_file
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args)
     "/stage": ("xy_stage_sim.stage_node", []),     # or the drive bridge (BRIDGE_MODULE)
@@ -41,7 +41,7 @@ NODE_MODULES = {   # node name -> (python module, extra ROS args)
     "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
 }
 REALTIME_LEAD_TICKS = 200
-BRIDGE_MODULE = "xy_stage_sim.drive_bridge_node"
+BRIDGE_MODULE = "xy_stage_drive.bridge_node"
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -133,7 +133,7 @@ def resolved_parameters(opts: RunOptions) -> dict:
         if not opts.drive_id:
             raise RunError("a networked drive needs --drive-id: the bridge refuses to command "
                            "a drive it cannot identify")
-        from xy_stage_sim.drive_protocol import parse_address
+        from xy_stage_drive.protocol import parse_address
         try:
             parse_address(opts.drive)
         except ValueError as exc:
@@ -237,7 +237,7 @@ class Graph:
                 from xy_stage_sim.stage_node import StageNode
                 self.stage = StageNode()
             else:
-                from xy_stage_sim.drive_bridge_node import DriveBridgeNode
+                from xy_stage_drive.bridge_node import DriveBridgeNode
                 self.stage = DriveBridgeNode()
             from contour_planner.planner_node import PlannerNode
             new += [self.stage, ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
@@ -529,7 +529,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         if opts.rerun and opts.rerun != "file":
             # live to a viewer: stream during the run (an .rrd file is written from the bag
             # after the run instead, which costs the 1 kHz loop nothing)
-            from xy_stage_bringup.rerun_sink import RerunSink
+            from xy_stage_analysis.rerun_sink import RerunSink
             sink = RerunSink.for_run(opts, recording_name=out.name)
         graph = Graph(opts, params_file, interrupted)
         busy = graph.domain_users(opts.busy_check_window)
@@ -690,7 +690,7 @@ def _write_rrd(bag_path: Path, rrd: Path, name: str, summary: dict, interrupted:
         return "the run failed"
     if not bag_path.exists() or "bag_error" in summary:
         return "no readable bag"
-    from xy_stage_bringup.rerun_sink import rrd_from_bag
+    from xy_stage_analysis.rerun_sink import rrd_from_bag
     try:
         written = rrd_from_bag(bag_path, rrd, recording_name=name, stop=lambda: bool(interrupted))
     except (OSError, RuntimeError) as exc:    # Rerun's writer says RuntimeError on a full disk
@@ -738,8 +738,8 @@ def _number(text: str):
 
 def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
     """ATE, TESD, TV, HF and contour error of a run, from its bag (see ``runs``)."""
-    from xy_stage_bringup.batch import trace_metrics
-    from xy_stage_bringup.runs import trace_from_bag
+    from xy_stage_analysis.batch import trace_metrics
+    from xy_stage_analysis.runs import trace_from_bag
 
     with BagReader(bag_path) as reader:
         recorded = trace_from_bag(reader, opts.preset.sample_time)

@@ -21,7 +21,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 
 from stage_contract import ros as contract
 from stage_contract import topics
-from xy_stage_bringup.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
+from xy_stage_analysis.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
 
 QOS_OF_TOPIC = {
     topics.CLOCK: contract.CLOCK_QOS,

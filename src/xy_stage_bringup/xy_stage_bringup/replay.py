@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from xy_stage_bringup.bag import BagError, BagReader
+from xy_stage_analysis.bag import BagError, BagReader
 
 
 def message_class(type_name: str):
@@ -58,7 +58,7 @@ def check_rate(rate: float) -> float:
 
 def bag_of(path: Path) -> Path:
     """The bag to read: the ``bag/`` of a run folder (``runs.run_folder``), else ``path``."""
-    from xy_stage_bringup.runs import run_folder
+    from xy_stage_analysis.runs import run_folder
     folder = run_folder(path)
     return Path(path) if folder is None else folder[1]
 

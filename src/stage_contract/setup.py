@@ -1,0 +1,22 @@
+from setuptools import find_packages, setup
+
+package_name = "stage_contract"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="xy-stage developers",
+    maintainer_email="dev@xy-stage.invalid",
+    description=(
+        "The xy-stage contract in code: topic table, stamps, parameter schemas, QoS profiles, kernel cache."
+    ),
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

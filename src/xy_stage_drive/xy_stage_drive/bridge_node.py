@@ -1,0 +1,519 @@
+"""Drive bridge node: the drive contract on the ROS side, the UDP drive protocol on the other.
+
+It replaces the stage node one for one (same topics, services and diagnostics), so the
+planner, the controllers and the recorder run unchanged against a networked drive. It
+refuses to start unless ``expected_drive_id`` names the drive it expects, never sends an
+enable until ``/stage/enable`` is called, checks every state packet (CRC, sequence, drive
+id) and every command (finite, within the current limit), and stops forwarding motion when
+the drive goes silent or the controllers stop: the drive then disables itself.
+"""
+from __future__ import annotations
+
+import math
+import select
+import socket
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from stage_contract import topics
+from stage_contract.ros import (COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS,
+                                declare_schema)
+from stage_interfaces.msg import AxisCommand, ContourSetpoint
+from xy_stage_drive import protocol as proto
+from xy_stage_sim.parameters import STAGE_PARAMETERS
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+BRIDGE_PARAMETERS = {
+    **{k: STAGE_PARAMETERS[k] for k in ("sample_time", "joint_names", "max_ticks", "auto_enable",
+                                        "diagnostics_period")},
+    "drive_address": dict(default="udp://127.0.0.1:47800",
+                          description="the drive, udp://HOST:PORT"),
+    "expected_drive_id": dict(default="", description="the drive_id the drive must report; "
+                                                      "the bridge refuses to start without it"),
+    "state_timeout": dict(default=0.2, range=(1e-3, 10.0),
+                          description="no state packet for this long faults the bridge [s]"),
+    "command_timeout": dict(default=0.2, range=(1e-3, 10.0),
+                            description="no controller command for this long stops motion [s]"),
+    "current_limit": dict(default=10.0, range=(1e-6, 1e4),
+                          description="|i_q*| above this is refused as a fault [A]"),
+    "force_constant": dict(default=0.96, range=(1e-6, 1e4),
+                           description="Kt [N/A] of the drive, for the effort field [N]"),
+    "following_error_limit": dict(default=0.005, range=(0.0, 10.0),
+                                  description="|setpoint - position| beyond this faults the "
+                                              "bridge [m]; 0 disables the check"),
+}
+
+
+class BridgeStats:
+    def __init__(self):
+        self.states = 0
+        self.bad_packets = 0          # CRC or format errors
+        self.stale_states = 0         # repeated or older sequence numbers
+        self.superseded_states = 0    # read behind a newer one: not published
+        self.drive_restarts = 0       # the drive's sequence and tick started again
+        self.lost_states = 0          # gaps in the state sequence
+        self.commands_sent = 0
+        self.late_commands = 0        # answers to states more than LATE_TICKS old
+        self.drive_misses = 0
+        self.misses_at_start = None
+        self.latencies_ns: list[int] = []      # state packet in -> its command out (ROS side)
+        self.round_trips_us: list[int] = []    # the drive's: state sent -> its answer received
+        self.started_ns = 0
+        self.last_ns = 0
+
+    def summary(self, sample_time: float, live: bool = False) -> dict:
+        """Counted from the enable on: the drive's ticks, misses and round trips. ``live``:
+        percentiles of the last 1000 samples only (cheap enough for the 1 kHz path)."""
+        window = slice(-1000, None) if live else slice(None)
+        rtt = np.array(self.round_trips_us[window], dtype=float)
+        lat = np.array(self.latencies_ns[window], dtype=float) / 1e3
+        rtt_p50, rtt_p99 = np.percentile(rtt, (50, 99)) if rtt.size else (None, None)
+        lat_p50, lat_p99 = np.percentile(lat, (50, 99)) if lat.size else (None, None)
+        wall = max(self.last_ns - self.started_ns, 1) / 1e9
+        misses = self.drive_misses - (self.misses_at_start or 0)
+        return {"ticks": self.states, "tick_rate_hz": self.states / wall if self.states else 0.0,
+                "nominal_rate_hz": 1.0 / sample_time,
+                "deadline_misses": misses,
+                "deadline_miss_rate": misses / max(self.states, 1),
+                "late_commands": self.late_commands,
+                "missing_commands": max(self.states - self.commands_sent, 0),
+                "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
+                "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
+                "stale_packets": self.stale_states,
+                "superseded_states": self.superseded_states,
+                "drive_restarts": self.drive_restarts,
+                "latency_p50_us": _float(lat_p50), "latency_p99_us": _float(lat_p99),
+                "latency_max_us": float(lat.max()) if lat.size else None,
+                "drive_round_trip_p50_us": _float(rtt_p50),
+                "drive_round_trip_p99_us": _float(rtt_p99)}
+
+
+def _float(value):
+    return None if value is None else float(value)
+
+
+class DriveBridgeNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(topics.STAGE_NODE, **kwargs)
+        self.params = p = declare_schema(self, BRIDGE_PARAMETERS)
+        if not p["expected_drive_id"]:
+            raise ValueError("refusing to start: expected_drive_id does not name the drive "
+                             "this bridge may command")
+        self.sample_time = p["sample_time"]
+        self.sample_ns = topics.seconds_to_ns(self.sample_time)
+        self.host, self.port = proto.parse_address(p["drive_address"])
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect((self.host, self.port))
+        self.sock.setblocking(False)
+        self.poller = select.poll()
+        self.poller.register(self.sock, select.POLLIN)
+        self.lock = threading.Lock()
+        self.enabled = p["auto_enable"]
+        self.bridge_fault: str | None = None
+        self.drive: dict = {}
+        self.drive_verified = False
+        self.sequence = 0
+        self.state_sequence = 0
+        self.origin_ns: int | None = None
+        self.first_tick: int | None = None
+        self.drive_tick = 0
+        self.newest: dict[str, AxisCommand] = {}
+        self.pending = None                # (state, received_ns): the newest, not yet published
+        self.arrival_ns: int | None = None  # monotonic time of the drive's tick 0 arriving
+        self.next_due_ns = 0               # no state can be there before (from arrival_ns)
+        self.published: tuple[int, int] | None = None    # (tick, monotonic ns) of the last
+        self.received_ns: dict[int, int] = {}
+        self.commands_flowing = False      # commands arrived while enabled (watchdog armed)
+        self.last_sent_ns = 0
+        self.last_currents = (0.0, 0.0)
+        self.last_command_tick = 0
+        self.last_command_ns = time.monotonic_ns()
+        self.last_state_ns = time.monotonic_ns()
+        self.reset_pending = 0
+        self.finished = False
+        self.stats = BridgeStats()
+        self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
+        self.diag_period = -1           # tick // diag_every of the last report
+        self.state_msg = JointState(name=list(p["joint_names"]))
+        self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
+        for a in topics.AXES:
+            self.create_subscription(AxisCommand, topics.command_topic(a),
+                                     lambda m, a=a: self.on_command(a, m), COMMAND_QOS)
+        self.setpoints: dict[int, tuple[float, float]] = {}
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
+        self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
+        self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
+        self.create_timer(0.01, self.on_watchdog)
+        self.running = True
+        self.get_logger().info(f"bridge to {p['drive_address']} (expecting drive "
+                               f"{p['expected_drive_id']!r}), disabled until enable")
+
+    # ------------------------------------------------------------------ status
+    @property
+    def fault(self) -> str:
+        """Both sides' faults: the drive's (from its state packets) and the bridge's own."""
+        faults = []
+        if self.drive.get("flags", 0) & proto.FAULT:
+            code = self.drive["fault"]
+            name = proto.FaultCode(code).name if code in set(proto.FaultCode) else f"code {code}"
+            faults.append(f"drive fault {name}")
+        if self.bridge_fault:
+            faults.append(self.bridge_fault)
+        return "; ".join(faults)
+
+    @property
+    def tick(self) -> int:
+        return self.stats.states
+
+    def set_fault(self, reason: str) -> None:
+        if self.bridge_fault is None:
+            self.bridge_fault = reason
+            self.get_logger().error(f"FAULT: {reason}; motion stopped until reset")
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ network side
+    def send(self, current=(0.0, 0.0), tick: int | None = None) -> None:
+        active = self.enabled and not self.bridge_fault and self.drive_verified and not self.finished
+        flags = (proto.ENABLE if active else 0) | (proto.RESET if self.reset_pending else 0)
+        if self.reset_pending:
+            self.reset_pending -= 1
+        self.sequence += 1
+        packet = proto.build_command(self.sequence, self.drive_tick if tick is None else tick,
+                                     flags, current if active else (0.0, 0.0))
+        self.last_sent_ns = time.monotonic_ns()
+        try:
+            self.sock.send(packet)
+        except OSError:
+            pass
+
+    # The socket is served from the spinning thread: the spin loop waits at most
+    # ``next_wakeup()`` in the executor and then calls ``service()``. No receive thread: one
+    # blocked in poll() that woke the executor when a datagram came was measured worse here
+    # (p50 2.3 ms instead of 1.75 ms on a loaded machine): its GIL hand-overs stall the
+    # spinning thread exactly when it is busy.
+    POLL_S = 0.00005         # the wait while a state is due (an executor turn is ~0.12 ms)
+    IDLE_POLL_S = 0.0002     # ... while none is expected yet, or the drive is silent
+    WAKE_EARLY_S = 0.00015   # wake this long before it is due (the executor oversleeps)
+    DRIFT_NS = 100           # per state: the arrival estimate follows a drive clock that lags
+    LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
+    BUDGET = 256             # datagrams read per service() at most: the executor gets its turn
+
+    def next_wakeup(self) -> float:
+        """How long the executor may sleep before service() must look at the socket: until
+        just before the drive's next state is due (its states come on its own 1 kHz grid,
+        at ``arrival_ns + tick * Ts``), then in short steps until it is there. Polling every
+        0.2 ms instead cost ~10 % of a core and ~0.15 ms per state."""
+        if not self.running:
+            return 0.05
+        if self.arrival_ns is None:
+            return self.IDLE_POLL_S
+        due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
+        wait = (due - time.monotonic_ns()) / 1e9 - self.WAKE_EARLY_S
+        if wait > self.POLL_S:
+            return min(wait, self.sample_time)
+        # due: look in short steps, unless it is periods overdue (a drive gone silent)
+        return self.POLL_S if wait > -2 * self.sample_time else self.IDLE_POLL_S
+
+    def service(self) -> None:
+        """Read the datagrams that have arrived, check and count each, keep the newest
+        state, and publish it unless the graph is still answering the previous one.
+
+        Only the newest state is ever published: after a stall several wait in the socket,
+        and the older ones are worth nothing to the controllers. And while the controllers
+        flow, one state is in flight at a time: the next is published when the command
+        answering the last one has arrived (or ``HOLD_S`` after it, should an answer get
+        lost). Publishing each state as it came, a graph that fell behind once (a stall, the
+        planner's first window) would keep a queue of deliveries ahead of every new state
+        and stay tens of ms behind at full load; held back, it skips a state and is current
+        again at the next one. The simulated stage follows the same rule: a deadline served
+        late is skipped, never caught up. Held-back states are counted as superseded, and
+        the ticks they stood for as missing commands."""
+        # This runs after every executor turn (10-20 a tick): nothing to read before the
+        # drive's next state is due, and then poll(0) first (~2 us when the socket is
+        # empty; a recv that raises costs ~10 us)
+        if not self.running:
+            return
+        if time.monotonic_ns() >= self.next_due_ns:
+            self.read_states()
+        if self.pending is not None and not self.in_flight():
+            state, received = self.pending
+            self.pending = None
+            self.publish_state(state, received)
+
+    def read_states(self) -> None:
+        """Every datagram that has arrived (at most BUDGET): checked, counted, the newest
+        state kept in ``pending``."""
+        for _ in range(self.BUDGET):
+            if not self.running or not self.poller.poll(0):
+                return
+            try:
+                data = self.sock.recv(2048)
+            except OSError:   # nobody listening yet (ICMP refused): keep trying
+                return
+            now = time.monotonic_ns()
+            state = self.accept_state(data, now)
+            if state is not None:
+                if self.pending is not None:
+                    self.stats.superseded_states += 1
+                self.pending = (state, now)
+
+    HOLD_S = 0.005           # a state in flight longer than this no longer holds the next
+
+    def in_flight(self) -> bool:
+        """True while the last state published is still unanswered (and not for long)."""
+        return (self.commands_flowing and self.enabled and self.published is not None
+                and self.last_command_tick < self.published[0]
+                and time.monotonic_ns() - self.published[1] < self.HOLD_S * 1e9)
+
+    RESTART_GAP = 100        # states this far behind, their tick behind too: a restarted drive
+
+    def on_drive_restart(self, state) -> None:
+        """The drive started again (its sequence and tick went back): it lost its session
+        and comes back disabled. Fault (motion stopped until reset), then follow its new
+        numbering and clock so that a reset and an enable bring it back."""
+        self.stats.drive_restarts += 1
+        reason = (f"drive restarted: its state sequence went from {self.state_sequence} to "
+                  f"{state.sequence} and its tick from {self.drive_tick} to {state.tick}")
+        if self.bridge_fault is not None:
+            self.get_logger().warning(f"{reason} (fault already set: {self.bridge_fault})")
+        self.set_fault(reason)
+        self.state_sequence = state.sequence - 1
+        self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
+        self.arrival_ns, self.next_due_ns = None, 0
+        self.pending = self.published = None     # the old numbering's: never published
+        self.received_ns.clear()
+
+    def accept_state(self, data: bytes, now: int):
+        """Check one datagram and take the drive's status from it; the state if it is a new
+        one from the expected drive, else None (bad, stale, or another drive: counted)."""
+        try:
+            state = proto.parse_state(data)
+        except proto.ProtocolError:
+            self.stats.bad_packets += 1
+            return None
+        with self.lock:
+            if state.sequence <= self.state_sequence:
+                if self.state_sequence - state.sequence <= self.RESTART_GAP \
+                        or state.tick >= self.drive_tick:
+                    self.stats.stale_states += 1
+                    return None
+                self.on_drive_restart(state)
+            if self.state_sequence and state.sequence > self.state_sequence + 1:
+                self.stats.lost_states += state.sequence - self.state_sequence - 1
+            self.state_sequence = state.sequence
+            self.last_state_ns = now
+            if state.drive_id != self.params["expected_drive_id"]:
+                self.set_fault(f"wrong drive: it reports {state.drive_id!r}, expected "
+                               f"{self.params['expected_drive_id']!r}")
+                return None
+            self.drive_verified = True
+            counting = self.enabled and not self.finished
+            if counting and state.command_sequence != self.drive.get("command_sequence") \
+                    and state.round_trip_us:
+                self.stats.round_trips_us.append(state.round_trip_us)
+            self.drive = dict(flags=state.flags, fault=state.fault,
+                              command_sequence=state.command_sequence,
+                              round_trip_us=state.round_trip_us,
+                              deadline_misses=state.deadline_misses, rejected=state.rejected)
+            self.stats.drive_misses = state.deadline_misses
+            if self.origin_ns is None:
+                wall = time.time_ns()
+                self.origin_ns = (wall // self.sample_ns - state.tick) * self.sample_ns
+            self.drive_tick = state.tick
+            # the earliest arrival seen, on the drive's tick grid (creeping later by DRIFT_NS
+            # a state, so that it follows the drive's clock either way)
+            offset = now - state.tick * self.sample_ns
+            if self.arrival_ns is None or offset < self.arrival_ns:
+                self.arrival_ns = offset
+            else:
+                self.arrival_ns += self.DRIFT_NS
+            self.next_due_ns = (self.arrival_ns + (state.tick + 1) * self.sample_ns
+                                - int(self.WAKE_EARLY_S * 1e9))
+            if counting and self.first_tick is not None:     # since the first command
+                self.stats.states += 1
+                self.stats.last_ns = now
+        return state
+
+    def publish_state(self, state, received_ns: int) -> None:
+        """Publish a state on /joint_states (stamped on the drive's tick grid), check the
+        following error and the end of the run, and report at the diagnostics rate."""
+        with self.lock:
+            self.published = (state.tick, time.monotonic_ns())
+            self.received_ns[state.tick] = received_ns
+            if len(self.received_ns) > 2000:       # states never answered: forget the old
+                for old in [t for t in self.received_ns if t < state.tick - 1000]:
+                    del self.received_ns[old]
+            max_ticks = self.params["max_ticks"]
+            just_finished = False
+            if max_ticks and self.first_tick is not None and not self.finished \
+                    and state.tick - self.first_tick >= max_ticks:
+                self.finished = just_finished = True
+            msg = self.state_msg
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+                self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
+            msg.position = state.position
+            msg.velocity = state.velocity
+            force_constant = self.params["force_constant"]
+            msg.effort = [force_constant * c for c in state.current]
+        self.state_pub.publish(msg)       # first: the controllers are waiting for it
+        with self.lock:
+            self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
+                                       state.position)
+        period = state.tick // self.diag_every
+        if period != self.diag_period or just_finished:
+            self.diag_period = period
+            self.publish_diagnostics()
+
+    # ------------------------------------------------------------------ ROS side
+    def on_setpoint(self, msg: ContourSetpoint) -> None:
+        self.setpoints[msg.tick] = (msg.x, msg.y)
+        if len(self.setpoints) > 20000:
+            for old in sorted(self.setpoints)[:10000]:
+                del self.setpoints[old]
+
+    def check_following_error(self, wire_tick: int, position) -> None:
+        limit = self.params["following_error_limit"]
+        setpoint = self.setpoints.get(wire_tick)
+        if limit <= 0 or setpoint is None or not self.enabled or self.bridge_fault:
+            return                       # (in fault already: nothing is forwarded anyway)
+        for axis, ref, x in zip(topics.AXES, setpoint, position):
+            if abs(ref - x) > limit:
+                self.set_fault(f"following error on axis {axis}: {(ref - x) * 1e3:.3f} mm > "
+                               f"{limit * 1e3:g} mm")
+                self.send()
+                return
+
+    def on_command(self, axis: str, msg: AxisCommand) -> None:
+        if not (math.isfinite(msg.current) and abs(msg.current) <= self.params["current_limit"]):
+            with self.lock:
+                self.set_fault(f"invalid command on axis {axis}: {msg.current} A")
+                self.send()
+            return
+        with self.lock:
+            self.newest[axis] = msg
+            if self.origin_ns is None or len(self.newest) < len(topics.AXES):
+                return
+            wire_origin = self.origin_ns // self.sample_ns
+            ticks = {a: self.newest[a].tick - wire_origin for a in topics.AXES}
+            if ticks["x"] != ticks["y"]:
+                return                       # wait until both axes answered the same tick
+            if ticks["x"] + self.LATE_TICKS < self.drive_tick:
+                self.stats.late_commands += 1    # answers a state long gone: never forwarded
+                return
+            self.last_command_ns = time.monotonic_ns()
+            self.commands_flowing = self.commands_flowing or self.enabled
+            self.last_currents = (self.newest["x"].current, self.newest["y"].current)
+            self.last_command_tick = ticks["x"]
+            self.send(self.last_currents, ticks["x"])
+            if self.first_tick is None and self.enabled:
+                # the run starts with the first command after the enable: count from here
+                self.first_tick = ticks["x"]
+                self.stats.started_ns = time.monotonic_ns()
+                self.stats.misses_at_start = self.drive.get("deadline_misses", 0)
+            received = self.received_ns.pop(ticks["x"], None)
+            if self.enabled and not self.finished and received is not None:
+                self.stats.commands_sent += 1
+                self.stats.latencies_ns.append(time.monotonic_ns() - received)
+
+    def on_enable(self, request, response):
+        with self.lock:
+            if request.data and not self.drive_verified:
+                response.success = False
+                response.message = "refused: the drive has not identified itself yet"
+            elif request.data and self.bridge_fault:
+                response.success = False
+                response.message = f"refused: fault ({self.bridge_fault}); reset first"
+            else:
+                self.enabled = bool(request.data)
+                self.commands_flowing = False
+                response.success = True
+                response.message = "enabled" if self.enabled else "disabled: zero current"
+            self.send()
+        return response
+
+    def on_reset(self, request, response):
+        with self.lock:
+            previous = self.fault
+            self.bridge_fault = None
+            self.commands_flowing = False
+            self.reset_pending = 3
+            self.last_command_ns = time.monotonic_ns()
+            self.send()
+            response.success = True
+            response.message = f"reset sent (was: {previous or 'no fault'})"
+        return response
+
+    def on_watchdog(self) -> None:
+        now = time.monotonic_ns()
+        if now - self.last_state_ns > 100_000_000:
+            self.publish_diagnostics()          # no states to carry them: still report
+        with self.lock:
+            silent = (now - self.last_state_ns) / 1e9
+            if self.drive_verified and silent > self.params["state_timeout"]:
+                self.set_fault(f"drive silent for {silent * 1e3:.0f} ms")
+            idle = (now - self.last_command_ns) / 1e9
+            if self.enabled and self.commands_flowing and not self.finished \
+                    and idle > self.params["command_timeout"]:
+                # commands that flowed and stopped: the controllers are gone
+                self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
+                self.send()
+            elif now - self.last_sent_ns > 10_000_000:
+                # nothing sent for 10 ms: keep the link alive at 100 Hz. Before the
+                # controllers answer (or while disabled) with zero current; after, with the
+                # last command held (the drive drops it as late after 100 ticks, and this
+                # bridge faults after command_timeout)
+                if self.commands_flowing:
+                    self.send(self.last_currents, self.last_command_tick)
+                else:
+                    self.send()
+
+    def publish_diagnostics(self) -> None:
+        fault = self.fault
+        if fault:
+            level, message = ERROR, f"fault: {fault}"
+        elif not self.enabled:
+            level, message = WARN, "disabled"
+        else:
+            level, message = OK, "finished" if self.finished else "running"
+        values = {f"drive.{k}": v for k, v in self.drive.items()}
+        values.update({"tick": self.tick, "mode": "realtime", "enabled": self.enabled,
+                       "fault": fault, "finished": self.finished,
+                       "drive_id": self.params["expected_drive_id"],
+                       "drive_verified": self.drive_verified})
+        values.update({k: v for k, v in self.stats.summary(self.sample_time, live=True).items()
+                       if v is not None})
+        msg = DiagnosticArray()
+        if self.origin_ns is not None:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
+                self.origin_ns + self.drive_tick * self.sample_ns, 1_000_000_000)
+        else:      # no drive time yet: the wall clock, so a bag's time base stays one
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+        msg.status = [DiagnosticStatus(level=level, name="xy_stage_sim: drive bridge",
+                                       message=message, hardware_id="xy_stage_sim",
+                                       values=[KeyValue(key=k, value=str(v))
+                                               for k, v in values.items()])]
+        self.diag_pub.publish(msg)
+
+    def stop(self) -> None:
+        with self.lock:
+            self.enabled = False
+            self.send()
+        self.running = False
+        self.sock.close()
+
+
+def main(args=None) -> None:
+    from stage_contract.ros import spin_node
+    spin_node(DriveBridgeNode, args)
+
+
+if __name__ == "__main__":
+    main()
