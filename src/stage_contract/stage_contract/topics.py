@@ -40,6 +40,16 @@ def stamp_to_ns(sec: int, nanosec: int) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def stamp_ns(stamp) -> int:
+    """A builtin_interfaces/Time (``header.stamp``, a Clock's ``clock``) in integer ns."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer ns into a builtin_interfaces/Time, in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
 def tick_of(stamp_ns: int, sample_time_ns: int) -> int:
     """The tick a stamp belongs to (stamps are whole multiples of Ts)."""
     return (stamp_ns + sample_time_ns // 2) // sample_time_ns
