@@ -1,4 +1,4 @@
-# reference: Section 4 of the paper with the minimum corrections of DESIGN §5.
+# reference: Section 4 of the paper with the minimum corrections of design.md §5.
 # ROS 2 parameter file: `--ros-args --params-file config/reference.yaml` loads it on the
 # nodes; `xystage batch --preset reference` runs it without ROS. SI units unless noted.
 # Every correction is a parameter; README.md ("Presets") explains each one.
@@ -13,8 +13,8 @@
 
 /stage:
   ros__parameters:
-    substeps: 10                    # RK4 at 10 kHz (DESIGN §5.7)
-    x:                              # §4 X-axis numbers read with length in mm (DESIGN §5.1)
+    substeps: 10                    # RK4 at 10 kHz (design.md §5.7)
+    x:                              # §4 X-axis numbers read with length in mm (design.md §5.1)
       mass: 3.0                     # M_x = 3e-3 N s^2/mm = 3 kg
       viscous: 100.0                # B_x = 0.1 N s/mm = 100 N s/m
       load_force: 0.1               # F_Lx, opposing +x
@@ -24,7 +24,7 @@
       friction_viscous: 0.0         # K_v of Eq. 2 = 0: B is the viscous term
       force_constant: 0.96
       current_limit: 10.0           # our choice: the paper gives none; never reached here
-      current_loop: false           # ideal current source: F_e = Kt i_q* (DESIGN §5.7)
+      current_loop: false           # ideal current source: F_e = Kt i_q* (design.md §5.7)
     y:
       mass: 2.8
       viscous: 120.0
@@ -50,7 +50,7 @@
     offset_x: 0.0                   # shift of the whole contour [m]
     offset_y: 0.0
 
-# Controller constants in mm-based units (length_unit = 1e-3 m), DESIGN §5.1-5.6.
+# Controller constants in mm-based units (length_unit = 1e-3 m), design.md §5.1-5.6.
 /x/controller:
   ros__parameters:
     controller: afsmc

@@ -19,8 +19,8 @@
 
 /stage:
   ros__parameters:
-    substeps: 10                    # RK4 at 10 kHz (DESIGN §5.7)
-    x:                              # §4 X-axis numbers read with length in mm (DESIGN §5.1)
+    substeps: 10                    # RK4 at 10 kHz (design.md §5.7)
+    x:                              # §4 X-axis numbers read with length in mm (design.md §5.1)
       mass: 3.0                     # M_x = 3e-3 N s^2/mm = 3 kg
       viscous: 100.0                # B_x = 0.1 N s/mm = 100 N s/m
       load_force: 0.1               # F_Lx, opposing +x
@@ -30,7 +30,7 @@
       friction_viscous: 0.0         # K_v of Eq. 2 = 0: B is the viscous term
       force_constant: 0.96
       current_limit: 10.0           # our choice: the paper gives none; never reached here
-      current_loop: true            # tuned: PMSM q-axis + PI current loop (Eq. 3-6), DESIGN §5.9
+      current_loop: true            # tuned: PMSM q-axis + PI current loop (Eq. 3-6), design.md §5.9
       resistance: 1.2               # current-loop parameters: the schema defaults, written out
       inductance: 0.005
       back_emf: 0.96
@@ -66,7 +66,7 @@
     offset_x: 0.0                   # shift of the whole contour [m]
     offset_y: 0.0
 
-# Controller constants in mm-based units (length_unit = 1e-3 m), DESIGN §5.1-5.6.
+# Controller constants in mm-based units (length_unit = 1e-3 m), design.md §5.1-5.6.
 /x/controller:
   ros__parameters:
     controller: afsmc
@@ -87,7 +87,7 @@
     ball_at_initial: true           # balls of radius M centred at theta(0)
     position_universe: 25.0         # tuned: [mm] half-size of the contours (ref pi/6)
     position_width: 6.25            # tuned: [mm] universe/4, the paper's width:universe ratio (ref pi/24)
-    velocity_universe: 20.0         # tuned: [mm/s] V_design of DESIGN §5.4 (ref pi/6)
+    velocity_universe: 20.0         # tuned: [mm/s] V_design of design.md §5.4 (ref pi/6)
     velocity_width: 5.0             # tuned: [mm/s] universe/4 (ref pi/24)
     clip_inputs: true
     psi_slope: 5.121638924455826    # tuned: [s/mm] 4/Phi: slope of u_p at s = 0 is eta_D/Phi = 1/Ts (ref 5)
