@@ -1,10 +1,13 @@
-"""Where the commands write: paths checked before any work starts, folders built under a
-temporary name and put in place whole at the end, so that a failure (a full disk, a signal,
-an error) leaves nothing that looks complete. Single files: ``files.write_*_atomic``. No ROS.
+"""Where the commands write: the default folder names, paths checked before any work
+starts (never overwrite), folders built under a temporary name and put in place whole at
+the end, so that a failure (a full disk, a signal, an error) leaves nothing that looks
+complete, and the one line that says why a write failed. Single files:
+``files.write_*_atomic``. No ROS.
 """
 from __future__ import annotations
 
 import contextlib
+import datetime
 import os
 import shutil
 import signal
@@ -14,8 +17,18 @@ from pathlib import Path
 from xy_stage_analysis.files import is_no_space, no_space_message
 
 
+RUNS_FOLDER = Path("runs")          # default parent of run folders (run, resim)
+REPORTS_FOLDER = Path("reports")    # default parent of report folders
+
+
 class OutputError(ValueError):
     """An output path that cannot be used: it exists, is not a folder, cannot be written."""
+
+
+def dated_folder(parent: Path, *parts: str) -> Path:
+    """A command's default output folder: ``parent/<YYYYmmdd-HHMMSS>[-part...]`` in local
+    time, e.g. ``runs/20250101-120000-star-afsmc-lockstep``."""
+    return Path(parent) / "-".join((datetime.datetime.now().strftime("%Y%m%d-%H%M%S"), *parts))
 
 
 def nearest_existing(path: Path) -> Path:
@@ -43,14 +56,15 @@ def check_writable_folder(folder: Path, what: str) -> None:
 def check_new_folder(out: Path, what: str, empty_ok: bool) -> None:
     """An output folder: new (its missing parents are made when it is written) or, with
     ``empty_ok``, an existing empty folder; never anything with contents. Checked to be
-    writable where it will be made."""
+    writable where it will be made. Without ``empty_ok`` it is a run folder (``xystage
+    run``, ``resim``), always made new. The one never-overwrite check of every command."""
     out = Path(out)
     if out.exists() or out.is_symlink():
         if not out.is_dir():
             raise OutputError(f"{what}: {out} exists and is not a folder (never overwritten)")
         if not empty_ok:
             raise OutputError(f"{what}: {out} exists already; choose a new folder "
-                              "(results are never overwritten)")
+                              "(runs are never overwritten)")
         if any(out.iterdir()):
             raise OutputError(f"{what}: {out} exists and is not empty; choose a new or empty "
                               "folder (results are never overwritten)")
@@ -187,9 +201,12 @@ def writing(out: str | Path, keep: tuple = ()):
         raise WriteFailed(out, error) from exc
 
 
-def write_failure(exc: OSError, path: str | Path) -> str:
-    """One line for an OSError while writing ``path``: no space left on its device, or
-    the file the error names (else ``path``) and the system's reason."""
+def write_failure(exc: OSError, path: str | Path | None = None, prefer_path: bool = False) -> str:
+    """One line for an OSError while writing ``path``: "PATH: no space left on device" for
+    a full disk (else the error's own file name), otherwise the file the error names (else
+    ``path``) and the system's reason. ``prefer_path``: name ``path`` in every case (an
+    atomic write fails on its temporary name, which says less)."""
     if is_no_space(exc):
         return no_space_message(exc, path)
-    return f"{exc.filename or path}: {exc.strerror or exc}"
+    where = (path or exc.filename) if prefer_path else (exc.filename or path)
+    return f"{where or '(output)'}: {exc.strerror or exc}"

@@ -29,7 +29,8 @@ import numpy as np
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_analysis.files import write_text_atomic
-from xy_stage_analysis.outputs import check_new_folder, staged_folder, writing
+from xy_stage_analysis.outputs import (REPORTS_FOLDER, check_new_folder, dated_folder, staged_folder,
+                                       writing)
 from xy_stage_analysis.presets import NODE_SCHEMAS
 from xy_stage_analysis.runs import Run
 from xy_stage_sim.plant import AxisPlant
@@ -498,8 +499,7 @@ def cmd_report(args) -> int:
     for note in ignored_option_notes(args):
         print(f"xystage report: note: {note}", file=sys.stderr)
     progress = not args.quiet
-    out = Path(args.out) if args.out else Path("reports") / \
-        datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else dated_folder(REPORTS_FOLDER)
     try:                    # PresetError and OutputError are ValueErrors
         with writing(out, keep=(BagError, ValueError)):   # a full disk: WriteFailed
             check_output_folder(out)        # before any run is read or simulated

@@ -20,7 +20,6 @@ batch engine does not compute are written as NaN (the theta norms of ControllerS
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import sys
 from pathlib import Path
 
@@ -30,7 +29,8 @@ from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, deserializer, recorded_topics, typestore
 from xy_stage_analysis.batch import COLUMN, simulate_reference
 from xy_stage_analysis.files import write_json_atomic
-from xy_stage_analysis.outputs import check_new_folder, staged_folder, writing
+from xy_stage_analysis.outputs import (RUNS_FOLDER, check_new_folder, dated_folder, staged_folder,
+                                       writing)
 from xy_stage_analysis.presets import Preset, load_preset, write_parameter_file
 from xy_stage_analysis.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
                                    trace_from_bag)
@@ -212,11 +212,8 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     if abs(stamp_ts - preset.sample_time) > 1e-9:
         raise BagError(f"{bag_path}: setpoints are {stamp_ts * 1e3:g} ms apart but the "
                        f"{preset.name} preset has Ts = {preset.sample_time * 1e3:g} ms")
-    out = Path(out) if out else Path("runs") / (
-        datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-        + f"-{setpoints.contour or 'bag'}-{controller}-resim")
-    if out.exists():
-        raise BagError(f"{out} exists already; choose a new --out (runs are never overwritten)")
+    out = Path(out) if out else dated_folder(RUNS_FOLDER, setpoints.contour or "bag", controller,
+                                             "resim")
     try:
         check_new_folder(out, "--out", empty_ok=False)
     except ValueError as exc:

@@ -32,6 +32,7 @@ from pathlib import Path
 from stage_contract import topics
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
+from xy_stage_analysis.outputs import write_failure
 from xy_stage_analysis.presets import Preset, write_parameter_file
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args)
@@ -84,16 +85,6 @@ class StartInterrupted(RunError):
 
 def join_name(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
-
-
-def os_error_text(exc: OSError, path=None) -> str:
-    """One line for a failed write of ``path`` (default: the error's own file name; an
-    atomic write fails on its temporary name, which says less): the path, and "no space
-    left on device" for a full disk."""
-    where = path if path is not None else (exc.filename or "(output)")
-    if files.is_no_space(exc):
-        return files.no_space_message(exc, where)
-    return f"{where}: {exc.strerror or exc}"
 
 
 @dataclass
@@ -488,12 +479,12 @@ def _make_run_folder(out: Path, nodes: dict, keep: Path) -> Path:
                        "(runs are never overwritten)") from None
     except OSError as exc:
         _remove_run_folder(out.parent, keep)
-        raise OutputError(os_error_text(exc, out)) from exc
+        raise OutputError(write_failure(exc, out, prefer_path=True)) from exc
     try:
         write_parameter_file(params_file, nodes)
     except OSError as exc:
         _remove_run_folder(out, keep)
-        raise OutputError(os_error_text(exc, params_file)) from exc
+        raise OutputError(write_failure(exc, params_file, prefer_path=True)) from exc
     return params_file
 
 
@@ -561,7 +552,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
                 outcome, reason = "interrupted", f"{interrupted[0]} at tick {graph.tick}"
                 break
             if graph.recorder.error is not None:
-                outcome, reason = "failed", os_error_text(graph.recorder.error, bag_path)
+                outcome, reason = "failed", write_failure(graph.recorder.error, bag_path, prefer_path=True)
                 break
             foreign = graph.check_publishers()
             if foreign:
@@ -624,7 +615,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     except RunError as exc:
         outcome, reason = "failed", str(exc)
     except OSError as exc:                           # the bag could not be created, ...
-        outcome, reason = "failed", os_error_text(exc)
+        outcome, reason = "failed", write_failure(exc, prefer_path=True)
     finally:
         shutdown_problem = ""
         if graph is not None:
@@ -636,7 +627,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             sink.close()
     if graph is not None and graph.recorder is not None and graph.recorder.error is not None \
             and outcome != "failed":
-        outcome, reason = "failed", os_error_text(graph.recorder.error, bag_path)
+        outcome, reason = "failed", write_failure(graph.recorder.error, bag_path, prefer_path=True)
     if outcome == "finished" and fault:
         outcome, reason = "faulted", f"stage fault at tick {fault_tick}: {fault}"
     elif outcome == "finished" and disabled_tick is not None:
@@ -695,7 +686,7 @@ def _write_rrd(bag_path: Path, rrd: Path, name: str, summary: dict, interrupted:
         written = rrd_from_bag(bag_path, rrd, recording_name=name, stop=lambda: bool(interrupted))
     except (OSError, RuntimeError) as exc:    # Rerun's writer says RuntimeError on a full disk
         if isinstance(exc, OSError):
-            text = os_error_text(exc, rrd)
+            text = write_failure(exc, rrd, prefer_path=True)
         elif _disk_full(rrd.parent):
             text = f"{rrd}: no space left on device"
         else:
@@ -723,7 +714,7 @@ def _write_summary(out: Path, summary: dict, interrupted: list) -> None:
     except OSError as exc:
         # the one written before the .rrd must not stay to claim more than is true
         target.unlink(missing_ok=True)
-        text = os_error_text(exc, target)
+        text = write_failure(exc, target, prefer_path=True)
         if summary.get("outcome") == "failed":          # say the first cause first
             text = f"{summary['reason']}; no summary.json either ({text})"
         raise OutputError(text) from exc
