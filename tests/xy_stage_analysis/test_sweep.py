@@ -1,5 +1,4 @@
 """Robustness sweeps: sampling, equality with the batch engine, executors, summary, CLI."""
-import argparse
 import dataclasses
 import json
 import os
@@ -12,9 +11,11 @@ import pytest
 from afsmc_controller.controller import CONTROLLER_NAMES
 from xy_stage_analysis.batch import run_case
 from xy_stage_analysis.presets import load_preset
-from xy_stage_analysis.sweep import (SweepError, SweepSpec, add_sweep_parser, dask_executor,
-                                    local_executor, paired_wins, perturbed_plants, run_sweep,
-                                    sample_scenarios, spec_from_args, summarize)
+from xy_stage_analysis.sweep import (SweepError, SweepSpec, dask_executor, local_executor,
+                                    paired_wins, perturbed_plants, run_sweep, sample_scenarios,
+                                    summarize)
+from xy_stage_bringup.cli import build_parser
+from xy_stage_bringup.cli.sweep import spec_from_args
 
 ZERO = dict(mass_change=(0.0, 0.0), friction_change=(0.0, 0.0), load=(0.0, 0.0),
             disturbance_amplitude=(0.0, 0.0), disturbance_frequency=(0.0, 0.0),
@@ -178,9 +179,7 @@ def test_a_malformed_scheduler_address_prints_only_the_error(short_preset):
 
 
 def sweep_args(argv):
-    parser = argparse.ArgumentParser(prog="xystage")
-    add_sweep_parser(parser.add_subparsers(dest="command", required=True))
-    return parser.parse_args(["sweep", *argv])
+    return build_parser().parse_args(["sweep", *argv])
 
 
 def sweep_cli(argv):

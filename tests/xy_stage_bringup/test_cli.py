@@ -144,20 +144,24 @@ def test_run_out_must_be_a_new_folder_in_a_writable_place(tmp_path, capsys, no_r
     a_file.write_text("")
     assert exit_code(["run", "--out", str(a_file / "run")]) == 2
     assert f"{a_file} is not a folder" in capsys.readouterr().err
-    import os
-    real_access = os.access
-    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == tmp_path
-                        else real_access(p, mode))      # root may write anywhere: pretend
+    import tempfile
+    real_mkdtemp = tempfile.mkdtemp
+
+    def mkdtemp(*args, dir=None, **kwargs):       # root may write anywhere: pretend
+        if dir is not None and Path(dir) == tmp_path:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(dir))
+        return real_mkdtemp(*args, dir=dir, **kwargs)
+    monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp)
     assert exit_code(["run", "--out", str(tmp_path / "deeper" / "run")]) == 2
-    assert f"{tmp_path} is not writable" in capsys.readouterr().err
+    assert f"cannot write in {tmp_path} (Permission denied)" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
 
 @pytest.mark.parametrize("text", ["file", "none", "spawn", "rerun+http://127.0.0.1:9876/proxy",
                                   "rerun://localhost:9876/proxy", "rerun+https://viewer/proxy"])
 def test_run_accepts_every_rerun_target_rerun_accepts(text):
-    from xy_stage_bringup.cli import _rerun_target
-    assert _rerun_target(text) == text
+    from xy_stage_bringup.cli.run import rerun_target
+    assert rerun_target(text) == text
 
 
 @pytest.mark.parametrize("value", ["-1", "233", "abc", " 300 "])
@@ -233,7 +237,7 @@ def test_run_exit_code_follows_the_outcome(tmp_path, capsys, fake_run, outcome, 
 
 
 def test_a_faulted_run_never_reads_as_finished():
-    from xy_stage_bringup.cli import format_summary
+    from xy_stage_bringup.cli.run import format_summary
     text = format_summary({"outcome": "faulted", "reason": "stage fault at tick 3: following "
                            "error on axis x", "fault": "following error on axis x",
                            "fault_tick": 3, "bag": "b"})
@@ -429,3 +433,30 @@ def test_resim_out_is_checked_before_the_bag_is_read(tmp_path, capsys, monkeypat
             main(["resim", str(tmp_path / "run"), "--out", str(out)])
         assert info.value.code == 2
         assert message in capsys.readouterr().err
+
+
+# --- one module per subcommand, registered one way ------------------------------------------
+
+def test_every_subcommand_module_is_registered_with_the_same_parts():
+    import xy_stage_bringup.cli as cli
+    folder = Path(cli.__file__).parent
+    modules = {p.stem for p in folder.glob("*.py")} - {"__init__", "__main__", "arguments"}
+    assert {c.__name__.rsplit(".", 1)[1] for c in cli.SUBCOMMANDS} == modules
+    names = [c.NAME for c in cli.SUBCOMMANDS]
+    assert len(set(names)) == len(names)
+    for command in cli.SUBCOMMANDS:
+        assert isinstance(command.HELP, str) and command.HELP
+        assert command.DESCRIPTION is None or isinstance(command.DESCRIPTION, str)
+        assert callable(command.add_arguments) and callable(command.run)
+    assert list(cli.build_parser()._subparsers._group_actions[0].choices) == names
+
+
+def test_a_command_without_ros_never_imports_rclpy(short_preset):
+    code = ("import sys; from xy_stage_bringup.cli import main; "
+            f"code = main(['batch', '--preset', {str(short_preset)!r}, '--contours', 'star', "
+            "'--controllers', 'sgn']); "
+            "assert 'rclpy' not in sys.modules, 'rclpy was imported'; sys.exit(code)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "ATE E_M [um]" in done.stdout

@@ -420,7 +420,7 @@ print("switched off:", future.result().message, flush=True)
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 @pytest.mark.parametrize("processes", [False, True])
 def test_a_stage_switched_off_from_outside_is_the_outcome(make_preset, tmp_path, processes):
-    from xy_stage_bringup.cli import format_summary
+    from xy_stage_bringup.cli.run import format_summary
     operator = subprocess.Popen([sys.executable, "-c", DISABLER, "200"],
                                 stdout=subprocess.PIPE, text=True)
     try:

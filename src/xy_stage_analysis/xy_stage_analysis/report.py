@@ -534,24 +534,3 @@ def cmd_report(args) -> int:
     print(f"wrote {report}")
     return 0
 
-
-def add_report_parser(sub, contour_names, controller_names, names) -> None:
-    rep = sub.add_parser("report", help="turn runs (or a whole preset) into the paper's "
-                                        "comparison: a table and figures, as Markdown + PNG")
-    rep.add_argument("runs", nargs="*", help="run folders (runs/<run>) or bags")
-    rep.add_argument("--batch", metavar="PRESET",
-                     help="instead of runs: every contour x controller of PRESET on the batch engine")
-    rep.add_argument("--contours", default=None,
-                     type=lambda t: names(t, contour_names, "contour"),
-                     help="with --batch: comma-separated subset (default: all)")
-    rep.add_argument("--controllers", default=None,
-                     type=lambda t: names(t, controller_names, "controller"),
-                     help="with --batch: comma-separated subset (default: all)")
-    rep.add_argument("--preset", default=None,
-                     help="parameters for bare bags and for run folders without a readable "
-                          "params.yaml (default: reference); run folders use their own "
-                          "params.yaml")
-    rep.add_argument("--out", help="report folder, new or empty (default reports/<time>); "
-                                   "written whole at the end or not at all")
-    rep.add_argument("--quiet", action="store_true", help="no progress bars")
-    rep.set_defaults(func=cmd_report)

@@ -1,0 +1,84 @@
+"""``xystage batch``: contour x controller cases on the batch engine (no ROS), the table."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from afsmc_controller.controller import CONTROLLER_NAMES
+from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_analysis.batch import run_batch
+from xy_stage_analysis.files import write_json_atomic
+from xy_stage_analysis.outputs import OutputError, check_new_file, write_failure
+from xy_stage_analysis.presets import load_preset
+from xy_stage_bringup.cli.arguments import name_list
+
+NAME = "batch"
+HELP = "run contour x controller cases without ROS, print the table"
+DESCRIPTION = None
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--preset", default="reference",
+                        help="preset name in config/ or a path to a parameter YAML (default: reference)")
+    parser.add_argument("--contours", default=CONTOUR_NAMES, type=name_list(CONTOUR_NAMES, "contour"),
+                        help=f"comma-separated subset of {','.join(CONTOUR_NAMES)}")
+    parser.add_argument("--controllers", default=CONTROLLER_NAMES,
+                        type=name_list(CONTROLLER_NAMES, "controller"),
+                        help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
+    parser.add_argument("--json", metavar="FILE", help="also write the table as JSON")
+
+
+def run(args) -> int:
+    preset = load_preset(args.preset)
+    for contour in args.contours:       # sizes and travel, before any case runs
+        preset.contour(contour)
+    target = None
+    if args.json:                       # before the cases run, not after
+        try:
+            target = check_new_file(Path(args.json), "--json")
+        except OutputError as exc:
+            print(f"xystage: error: {exc}", file=sys.stderr)
+            return 2
+
+    def progress(done, total):
+        if sys.stderr.isatty():
+            print(f"\r  case {done}/{total}", end="" if done < total else "\n", file=sys.stderr)
+
+    results, seconds = run_batch(preset, args.contours, args.controllers, progress)
+    cases = [{"contour": r.contour, "controller": r.controller, **r.metrics} for r in results]
+    print(format_table(preset.name, cases, seconds))
+    if args.json:
+        document = {"preset": preset.name, "preset_file": str(preset.path),
+                    "sample_time": preset.sample_time, "substeps": preset.substeps,
+                    "cases": cases}
+        try:                            # whole or not at all: never a cut file
+            write_json_atomic(target, document)
+        except OSError as exc:
+            print(f"xystage: error: {write_failure(exc, args.json)}; nothing was written",
+                  file=sys.stderr)
+            return 1
+        print(f"wrote {args.json}")
+    return 0
+
+
+def format_table(preset: str, cases: list[dict], seconds: float | None = None) -> str:
+    """The paper-style table (Table 2 layout) with TV, HF and contour error added."""
+    contours = list(dict.fromkeys(c["contour"] for c in cases))
+    controllers = list(dict.fromkeys(c["controller"] for c in cases))
+    by_key = {(c["contour"], c["controller"]): c for c in cases}
+    width = 12
+    lines = [f"preset {preset}: {len(cases)} cases"
+             + (f" in {seconds:.2f} s" if seconds is not None else "")]
+    header = f"{'':<22}" + "".join(f"{name:>{width}}" for name in controllers)
+    for key, title in (("ATE_um", "ATE E_M [um]"), ("TESD_um", "TESD E_STD [um]"),
+                       ("contour_error_um", "contour error [um]"),
+                       ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* >50 Hz [mA]")):
+        lines += ["", f"{title:<22}" + header[22:]]
+        for contour in contours:
+            row = [by_key[(contour, c)][key] for c in controllers]
+            lines.append(f"  {contour:<20}" + "".join(f"{v:>{width}.3f}" for v in row))
+        if len(contours) > 1:
+            means = [sum(by_key[(k, c)][key] for k in contours) / len(contours)
+                     for c in controllers]
+            lines.append(f"  {'average':<20}" + "".join(f"{v:>{width}.3f}" for v in means))
+    return "\n".join(lines)

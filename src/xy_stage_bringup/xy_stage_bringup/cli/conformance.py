@@ -1,0 +1,26 @@
+"""``xystage conformance``: check a running drive against the drive contract."""
+from __future__ import annotations
+
+from xy_stage_bringup.cli.arguments import drive, drive_id
+from xy_stage_bringup.ros_env import domain_id_arg, isolate
+from xy_stage_drive.conformance import format_report, run_conformance
+
+NAME = "conformance"
+HELP = "check a running drive against the drive contract"
+DESCRIPTION = None
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--drive", default="sim", type=drive,
+                        help="sim, or udp://HOST:PORT of a running drive")
+    parser.add_argument("--drive-id", default="xy-emulator", type=drive_id,
+                        help="the drive_id a udp drive must report (1-16 ASCII characters)")
+    parser.add_argument("--preset", default="reference")
+    parser.add_argument("--domain-id", type=domain_id_arg, default=None)
+
+
+def run(args) -> int:
+    isolate(args.domain_id)             # before run_conformance starts ROS
+    results = run_conformance(args.drive, drive_id=args.drive_id, preset=args.preset)
+    print(format_report(results))
+    return 0 if all(r.passed for r in results) else 1

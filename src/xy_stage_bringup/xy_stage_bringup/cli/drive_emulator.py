@@ -1,0 +1,59 @@
+"""``xystage drive-emulator``: a networked servo drive on UDP (the drive protocol), no ROS."""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+
+from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_analysis.presets import load_preset
+from xy_stage_bringup.cli.arguments import drive_id, port, seconds
+from xy_stage_drive.emulator import DriveEmulator
+
+NAME = "drive-emulator"
+HELP = "a networked servo drive (no ROS) on UDP"
+DESCRIPTION = None
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--port", type=port, required=True,
+                        help="UDP port to bind, 1-65535 (0: a free one, printed at the start)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback)")
+    parser.add_argument("--preset", default="reference", help="the plant of this preset's /stage")
+    parser.add_argument("--contour", default="star", choices=CONTOUR_NAMES,
+                        help="start the axes at this contour's start point (default star)")
+    parser.add_argument("--drive-id", default="xy-emulator", type=drive_id,
+                        help="the drive_id it reports: 1-16 printable ASCII characters")
+    parser.add_argument("--command-timeout", type=seconds(0.0, 3600.0), default=0.2,
+                        help="disable itself after this long without a valid command "
+                             "(0 < S <= 3600) [s]")
+    parser.add_argument("--duration", type=seconds(0.0), default=None,
+                        help="stop after this long, finite and > 0 [s] (default: until "
+                             "Ctrl-C or SIGTERM)")
+
+
+def run(args) -> int:
+    preset = load_preset(args.preset)
+    values = dict(preset.nodes["/stage"])
+    if args.contour:
+        start = preset.contour(args.contour).start
+        values["x.initial_position"], values["y.initial_position"] = map(float, start)
+    try:
+        emulator = DriveEmulator(values, args.port, args.host, args.drive_id,
+                                 args.command_timeout)
+    except OSError as exc:              # a port in use, an address not on this host
+        print(f"xystage: error: cannot bind udp://{args.host}:{args.port} "
+              f"({exc.strerror or exc})", file=sys.stderr)
+        return 2
+    stopping = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.append(True))
+    print(f"drive emulator {args.drive_id!r} on udp://{emulator.address[0]}:{emulator.address[1]}"
+          f" ({preset.name} plant, 1 kHz, command timeout {args.command_timeout * 1e3:.0f} ms)",
+          file=sys.stderr, flush=True)
+    try:
+        stats = emulator.run(args.duration, stop=lambda: bool(stopping))
+    finally:
+        emulator.close()
+    print(json.dumps(stats, indent=2))
+    return 0
