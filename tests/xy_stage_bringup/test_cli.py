@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from xy_stage_bringup.cli import main
+from xy_stage_drive.auth import load_key
 
 from support.disk_tools import fill, no_space_on_fsync, tiny_tmpfs
 
@@ -460,3 +461,14 @@ def test_a_command_without_ros_never_imports_rclpy(short_preset):
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert "ATE E_M [um]" in done.stdout
+
+
+def test_drive_key_writes_a_private_key_once(tmp_path, capsys):
+    path = tmp_path / "drive.key"
+    assert main(["drive-key", str(path)]) == 0
+    key = load_key(path)                                  # loads: 0600, 64 hex digits
+    assert main(["drive-key", str(path)]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert load_key(path) == key                          # never overwritten
+    assert main(["drive-key", str(tmp_path / "missing" / "k")]) == 2
+    assert "folder does not exist" in capsys.readouterr().err

@@ -9,6 +9,7 @@
     xystage report RUN_OR_BAG... [--out DIR] | xystage report --batch PRESET [--out DIR]
     xystage sweep --preset reference --scenarios 334 [--workers 2 | --scheduler tcp://HOST:PORT] [--out DIR]
     xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
+    xystage drive-key PATH
     xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
     xystage presets
 
@@ -30,11 +31,12 @@ from contour_planner.contours import ContourError
 from xy_stage_analysis.files import is_no_space, no_space_message
 from xy_stage_analysis.outputs import OutputError, WriteFailed, os_error_in
 from xy_stage_analysis.presets import PresetError
-from xy_stage_bringup.cli import (batch, conformance, drive_emulator, presets, replay, report, resim,
-                                  run, sweep)
+from xy_stage_bringup.cli import (batch, conformance, drive_emulator, drive_key, presets, replay,
+                                  report, resim, run, sweep)
 from xy_stage_bringup.ros_env import DomainError
 
-SUBCOMMANDS = (batch, run, drive_emulator, replay, resim, report, sweep, conformance, presets)
+SUBCOMMANDS = (batch, run, drive_emulator, drive_key, replay, resim, report, sweep, conformance,
+               presets)
 
 
 def build_parser() -> argparse.ArgumentParser:
