@@ -81,10 +81,10 @@ def test_bad_bags_and_topics_are_named(recorded, tmp_path):
 
 @pytest.mark.parametrize("name", ["", "Odometry", "nav_msgs/Odometry"])
 def test_type_names_that_are_not_ros_2_are_named(name):
-    from xy_stage_bringup.replay import message_class
+    from xy_stage_bringup.replay import publisher_class
     with pytest.raises(BagError, match="not a ROS 2 type name"):
-        message_class(name)
-    assert message_class("sensor_msgs/msg/JointState").__name__ == "JointState"
+        publisher_class(name)
+    assert publisher_class("sensor_msgs/msg/JointState").__name__ == "JointState"
 
 
 def test_stop_ends_a_long_wait_promptly(recorded):

@@ -1,10 +1,14 @@
-"""The ROS side of the contract: QoS profiles and parameters declared from a schema."""
+"""The ROS side of the contract: QoS profiles and message classes of the topic table
+(``topics.TOPICS``), and parameters declared from a schema."""
 from __future__ import annotations
+
+import importlib
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from stage_contract import topics
 from stage_contract.schema import check_value
 
 
@@ -14,19 +18,45 @@ def reliable(depth: int, durability=DurabilityPolicy.VOLATILE) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-# Lockstep needs every message: reliable, and a history deep enough for the planner's
-# look-ahead window. State and commands are volatile (a late joiner gets the next tick);
-# setpoints are transient-local so a controller or recorder that joins late still gets
-# the window that was streamed before it matched.
-STATE_QOS = reliable(100)
-# A node that acts on the state (controllers, planner) wants the newest one: in lockstep only
-# one state is ever outstanding, and in real time a state it could not answer in time is
-# worth nothing, so a backlog after a stall is dropped instead of answered late.
-LATEST_STATE_QOS = reliable(1)
-COMMAND_QOS = reliable(100)
-SETPOINT_QOS = reliable(1000, DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = reliable(100)
-DIAGNOSTICS_QOS = reliable(100)
+def profile(spec: topics.QosSpec) -> QoSProfile:
+    """The rclpy profile of a ``topics.QosSpec``."""
+    return reliable(spec.depth, DurabilityPolicy.TRANSIENT_LOCAL if spec.transient_local
+                    else DurabilityPolicy.VOLATILE)
+
+
+# the profiles of topics.QOS_PROFILES (see there for why each is what it is)
+QOS = {name: profile(spec) for name, spec in topics.QOS_PROFILES.items()}
+STATE_QOS = QOS["state"]
+LATEST_STATE_QOS = QOS["latest_state"]
+COMMAND_QOS = QOS["command"]
+SETPOINT_QOS = QOS["setpoint"]
+CLOCK_QOS = QOS["clock"]
+DIAGNOSTICS_QOS = QOS["diagnostics"]
+
+
+def topic_qos(topic: str) -> QoSProfile:
+    """The profile a topic of ``topics.TOPICS`` is offered with (a topic not in the table:
+    the command profile, reliable keep-last 100)."""
+    return QOS[topics.qos_name(topic)]
+
+
+class UnknownMessageType(ValueError):
+    """A message type name that is not ``package/msg/Name`` or that no module here provides."""
+
+
+def message_class(type_name: str):
+    """The rclpy message class of a ROS type name ``package/msg/Name`` (``Topic.type``)."""
+    parts = type_name.split("/")
+    if len(parts) != 3 or not all(parts):
+        raise UnknownMessageType(f"message type {type_name!r} is not a ROS 2 type name "
+                                 "(package/msg/Name)")
+    package, kind, name = parts
+    try:
+        module = importlib.import_module(f"{package}.{kind}")
+        return getattr(module, name)
+    except (ImportError, AttributeError) as exc:
+        raise UnknownMessageType(f"unknown message type {type_name!r}: no Python module "
+                                 "provides it here") from exc
 
 
 def descriptor(name: str, spec: dict) -> ParameterDescriptor:

@@ -1,8 +1,9 @@
 """rosbag2 (MCAP) bags of the xy-stage graph, written and read with rosbags.
 
-The recorded topics, their types and QoS come from the drive contract; the custom types
-are registered in a Jazzy typestore from the ``.msg`` files that ``stage_interfaces``
-installs, so the bag carries their definitions and RIHS01 hashes.
+The recorded topics, their types and QoS come from the topic table of the contract
+(``stage_contract.topics.TOPICS``); the custom types are registered in a Jazzy typestore
+from the ``.msg`` files that ``stage_interfaces`` installs, so the bag carries their
+definitions and RIHS01 hashes.
 """
 from __future__ import annotations
 
@@ -14,21 +15,16 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from stage_contract import topics
 
-STAGE_TYPES = ("ContourSetpoint", "AxisCommand", "ControllerState")
+# the custom message types of the topic table, in order (ContourSetpoint, AxisCommand,
+# ControllerState)
+STAGE_TYPES = tuple(dict.fromkeys(t.type.split("/")[-1] for t in topics.TOPICS
+                                  if t.type.startswith("stage_interfaces/")))
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def recorded_topics() -> list[tuple[str, str]]:
-    """(topic, ROS type name) of every topic a run records."""
-    entries = [(topics.CLOCK, "rosgraph_msgs/msg/Clock"),
-               (topics.JOINT_STATES, "sensor_msgs/msg/JointState"),
-               (topics.SETPOINT, "stage_interfaces/msg/ContourSetpoint"),
-               (topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray")]
-    for axis in topics.AXES:
-        entries.append((topics.command_topic(axis), "stage_interfaces/msg/AxisCommand"))
-        entries.append((topics.controller_state_topic(axis),
-                        "stage_interfaces/msg/ControllerState"))
-    return entries
+    """(topic, ROS type name) of every topic a run records: the whole ``topics.TOPICS``."""
+    return [(t.name, t.type) for t in topics.TOPICS]
 
 
 def interface_directory() -> Path:
@@ -53,13 +49,17 @@ def typestore():
     return store
 
 
-def to_bag_qos(profile) -> Qos:
-    """An rclpy QoSProfile as rosbags' Qos (what the bag's metadata lists as offered)."""
+def bag_qos(topic: str) -> Qos:
+    """The QoS ``topic`` is offered with (``topics.TOPICS``; a topic not in it: the command
+    profile) as rosbags' Qos, what the bag's metadata lists as offered. The same values as
+    ``stage_contract.ros.topic_qos`` (reliable, keep-last, liveliness the system default),
+    built without rclpy."""
+    spec = topics.QOS_PROFILES[topics.qos_name(topic)]
     zero = QosTime(0, 0)
-    return Qos(history=QosHistory(int(profile.history)), depth=int(profile.depth),
-               reliability=QosReliability(int(profile.reliability)),
-               durability=QosDurability(int(profile.durability)),
-               deadline=zero, lifespan=zero, liveliness=QosLiveliness(int(profile.liveliness)),
+    durability = QosDurability.TRANSIENT_LOCAL if spec.transient_local else QosDurability.VOLATILE
+    return Qos(history=QosHistory.KEEP_LAST, depth=spec.depth,
+               reliability=QosReliability.RELIABLE, durability=durability,
+               deadline=zero, lifespan=zero, liveliness=QosLiveliness.SYSTEM_DEFAULT,
                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
 

@@ -31,8 +31,9 @@ from afsmc_controller.parameters import (CONTROLLER_NODE_PARAMETERS, CONTROLLER_
 from contour_planner.contours import Arc, Contour
 from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
 from stage_contract.schema import check_value
-from xy_stage_sim.parameters import axis_plant, stage_parameter_schema
+from xy_stage_analysis.batch import ClosedLoop
 from xy_stage_analysis.files import write_text_atomic
+from xy_stage_sim.parameters import axis_plant, stage_parameter_schema
 from xy_stage_sim.plant import AxisPlant
 
 NODE_SCHEMAS = {
@@ -253,6 +254,15 @@ class Preset:
                 raise PresetError(f"controller {problem}")
             values["controller"] = law
         return controller_params(values)
+
+    def closed_loop(self, law: str, plant_x: AxisPlant | None = None,
+                    plant_y: AxisPlant | None = None) -> ClosedLoop:
+        """The batch engine's ``ClosedLoop`` of this preset with the control law ``law`` on
+        both axes; the plants default to the preset's (pass others for a what-if)."""
+        return ClosedLoop(self.plant("x") if plant_x is None else plant_x,
+                          self.plant("y") if plant_y is None else plant_y,
+                          self.controller("x", law), self.controller("y", law),
+                          self.sample_time, self.substeps)
 
     def contour(self, name: str | None = None, within_travel: bool = True) -> Contour:
         """The contour ``name`` (default: the planner's) with the preset's sizes; by

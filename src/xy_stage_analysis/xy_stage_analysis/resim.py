@@ -25,15 +25,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 from stage_contract import topics
-from xy_stage_analysis.bag import BagError, BagReader, deserializer, recorded_topics, typestore
-from xy_stage_analysis.batch import COLUMN, simulate_reference
+from xy_stage_analysis.bag import BagError, BagReader, bag_qos, deserializer, typestore
+from xy_stage_analysis.batch import COLUMN, column, simulate_reference
 from xy_stage_analysis.files import write_json_atomic
 from xy_stage_analysis.outputs import check_new_folder, staged_folder, writing
 from xy_stage_analysis.presets import Preset, load_preset, write_parameter_file
-from xy_stage_analysis.runs import (SETPOINT_TYPE, bag_run_metrics, run_folder, run_folder_preset,
-                                   trace_from_bag)
+from xy_stage_analysis.runs import bag_run_metrics, run_folder, run_folder_preset, trace_from_bag
 
 
 REFERENCE_VELOCITY = {"x": 2, "y": 3}     # columns of the reference array
@@ -52,7 +52,7 @@ class RecordedSetpoints:
 
 def read_setpoints(reader: BagReader) -> RecordedSetpoints:
     """Every ``/setpoint`` of the bag; ticks must follow each other without a gap."""
-    reader.require({topics.SETPOINT: SETPOINT_TYPE}, "re-simulation")
+    reader.require({topics.SETPOINT: topics.SETPOINT_TYPE}, "re-simulation")
     connections = [c for c in reader.connections if c.topic == topics.SETPOINT]
     decode = deserializer(connections[0])
     by_tick = {}
@@ -72,8 +72,7 @@ def read_setpoints(reader: BagReader) -> RecordedSetpoints:
     if not np.isfinite(reference).all():
         bad = int(ticks[np.flatnonzero(~np.isfinite(reference).all(axis=1))[0]])
         raise BagError(f"{reader.path}: setpoint of tick {bad} is not finite")
-    stamps = np.array([topics.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec)
-                       for m in msgs], dtype=np.int64)
+    stamps = np.array([topics.stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
     return RecordedSetpoints(ticks, stamps, reference, msgs[0].contour,
                              [(by_tick[k][1], by_tick[k][2]) for k in ticks])
 
@@ -89,19 +88,14 @@ def setpoints_up_to(setpoints: RecordedSetpoints, last_tick: int) -> RecordedSet
 def measured_velocity(trace: np.ndarray, axis: str, plant, sample_time: float) -> np.ndarray:
     """The velocity the stage publishes: exact, or the encoder's backward difference."""
     if plant.encoder_resolution > 0.0:
-        meas = trace[:, COLUMN[f"meas_{axis}"]]
+        meas = column(trace, f"meas_{axis}")
         return np.diff(meas, prepend=meas[0]) / sample_time
-    return trace[:, COLUMN[f"v{axis}"]]
+    return column(trace, f"v{axis}")
 
 
 def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoints,
                     preset: Preset, controller: str) -> None:
     """A rosbag2 MCAP with the topics, types and QoS of a recorded run, from a trace."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-
-    from xy_stage_analysis.bag import to_bag_qos
-    from xy_stage_bringup.recorder import QOS_OF_TOPIC, contract
-
     store = typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
@@ -113,13 +107,13 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
     writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     try:
-        conn = {topic: writer.add_connection(
-                    topic, kind, typestore=store,
-                    offered_qos_profiles=[to_bag_qos(QOS_OF_TOPIC.get(topic, contract.COMMAND_QOS))])
-                for topic, kind in recorded_topics() if topic != topics.DIAGNOSTICS}
+        conn = {t.name: writer.add_connection(t.name, t.type, typestore=store,
+                                              offered_qos_profiles=[bag_qos(t.name)])
+                for t in topics.TOPICS if t.name != topics.DIAGNOSTICS}
         nan = float("nan")
         for i, (tick, stamp_ns) in enumerate(zip(setpoints.ticks, setpoints.stamps_ns)):
-            stamp = Time(*map(int, divmod(int(stamp_ns), 1_000_000_000)))
+            stamp = Time(0, 0)
+            topics.set_stamp(stamp, int(stamp_ns))
             header = Header(stamp=stamp, frame_id="")
             row = trace[i]
 
@@ -222,7 +216,7 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
     except ValueError as exc:
         raise BagError(str(exc)) from exc
     trace = simulate_reference(preset, setpoints.reference, controller)
-    trace[:, COLUMN["t"]] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
+    column(trace, "t")[:] = (setpoints.ticks - setpoints.ticks[0]) * preset.sample_time
     # build the folder beside its final place and move it there whole: a failure (a full
     # disk, a signal) leaves nothing under the name the user gave (outputs.staged_folder)
     with writing(out):                  # a full disk: WriteFailed
@@ -256,6 +250,7 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
                 if source_note:
                     summary["source_note"] = source_note
             if rerun:
+                # imported here: rerun takes a second to import, and --rerun none needs none
                 from xy_stage_analysis.rerun_sink import rrd_from_bag
                 rrd_from_bag(work / "bag", work / "recording.rrd", recording_name=out.name)
             write_json_atomic(work / "summary.json", summary)

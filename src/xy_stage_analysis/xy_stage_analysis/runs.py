@@ -21,13 +21,9 @@ import numpy as np
 
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, deserializer
-from xy_stage_analysis.batch import COLUMN, COLUMNS, CaseResult, trace_metrics
+from xy_stage_analysis.batch import COLUMN, CaseResult, column, columns, empty_trace, trace_metrics
 from xy_stage_analysis.presets import Preset, PresetError, load_preset
 
-STATE_TYPE = "sensor_msgs/msg/JointState"
-SETPOINT_TYPE = "stage_interfaces/msg/ContourSetpoint"
-COMMAND_TYPE = "stage_interfaces/msg/AxisCommand"
-CONTROLLER_STATE_TYPE = "stage_interfaces/msg/ControllerState"
 CONTOUR_MATCH_TOLERANCE = 1e-9     # [m]: the preset's contour is the recorded one
 
 
@@ -46,7 +42,7 @@ class Run:
     note: str = ""          # what the reader had to assume or recover
 
     def column(self, name: str) -> np.ndarray:
-        return self.trace[:, COLUMN[name]]
+        return column(self.trace, name)
 
 
 @dataclass
@@ -62,10 +58,6 @@ class BagTrace:
     non_finite: str = ""        # a note saying which, and from when ('' if none)
 
 
-def _stamp_ns(header) -> int:
-    return topics.stamp_to_ns(header.stamp.sec, header.stamp.nanosec)
-
-
 def infer_sample_time(reader: BagReader) -> float:
     """Ts from the setpoints: the stamps of two ticks differ by (tick difference) x Ts,
     whatever the time origin (lockstep from 0, realtime on the wall clock)."""
@@ -76,7 +68,7 @@ def infer_sample_time(reader: BagReader) -> float:
     first = None
     for _, _, data in reader.messages(connections):
         msg = decode(data)
-        tick, stamp = int(msg.tick), _stamp_ns(msg.header)
+        tick, stamp = int(msg.tick), topics.stamp_ns(msg.header.stamp)
         if first is None:
             first = (tick, stamp)
         elif tick != first[0]:
@@ -106,10 +98,11 @@ def trace_from_bag(reader: BagReader, sample_time: float,
                    force_constants: tuple[float, float] | None = None,
                    joint_names: tuple[str, str] = ("x", "y")) -> BagTrace:
     """The recorded run as a trace of ``COLUMNS`` (see the module docstring)."""
-    needed = {topics.JOINT_STATES: STATE_TYPE, topics.SETPOINT: SETPOINT_TYPE,
-              **{topics.command_topic(a): COMMAND_TYPE for a in topics.AXES}}
+    needed = {topics.JOINT_STATES: topics.JOINT_STATE_TYPE, topics.SETPOINT: topics.SETPOINT_TYPE,
+              **{topics.command_topic(a): topics.COMMAND_TYPE for a in topics.AXES}}
     reader.require(needed, "a report or metrics")
-    optional = {topics.controller_state_topic(a): CONTROLLER_STATE_TYPE for a in topics.AXES}
+    optional = {topics.controller_state_topic(a): topics.CONTROLLER_STATE_TYPE
+                for a in topics.AXES}
     types = reader.topic_types()
     wanted = set(needed) | {t for t, k in optional.items() if types.get(t) == k}
     connections = [c for c in reader.connections if c.topic in wanted]
@@ -123,7 +116,7 @@ def trace_from_bag(reader: BagReader, sample_time: float,
         msg = decode[connection.id](data)
         topic = connection.topic
         if topic == topics.JOINT_STATES:
-            states[topics.tick_of(_stamp_ns(msg.header), ts_ns)] = msg
+            states[topics.tick_of(topics.stamp_ns(msg.header.stamp), ts_ns)] = msg
         elif topic == topics.SETPOINT:
             setpoints[int(msg.tick)] = msg
             contour = contour or msg.contour
@@ -137,10 +130,10 @@ def trace_from_bag(reader: BagReader, sample_time: float,
         ticks = ticks_before_the_cut(ticks, commands)
     if len(ticks) < 2:
         raise BagError(f"{reader.path}: fewer than two ticks with both a state and a setpoint")
-    trace = np.full((len(ticks), len(COLUMNS)), np.nan)
+    trace = empty_trace(len(ticks), np.nan)
     # t = 0 at the planner's first setpoint (the contour's start), also when the stage
     # missed that tick in real time
-    trace[:, COLUMN["t"]] = (np.array(ticks) - min(setpoints)) * sample_time
+    column(trace, "t")[:] = (np.array(ticks) - min(setpoints)) * sample_time
     indices = {}
     for i, k in enumerate(ticks):
         state, setpoint = states[k], setpoints[k]
@@ -148,18 +141,19 @@ def trace_from_bag(reader: BagReader, sample_time: float,
         if names not in indices:
             indices[names] = joint_indices(state, joint_names, topics.JOINT_STATES)
         jx, jy = indices[names]
-        trace[i, COLUMN["ref_x"]], trace[i, COLUMN["ref_y"]] = setpoint.x, setpoint.y
+        row = trace[i]
+        row[COLUMN["ref_x"]], row[COLUMN["ref_y"]] = setpoint.x, setpoint.y
         position = _pick(state.position, jx, jy)                    # measured positions
-        trace[i, [COLUMN["x"], COLUMN["y"]]] = position
-        trace[i, [COLUMN["meas_x"], COLUMN["meas_y"]]] = position
-        trace[i, [COLUMN["vx"], COLUMN["vy"]]] = _pick(state.velocity, jx, jy)
+        row[COLUMN["x"]], row[COLUMN["y"]] = position
+        row[COLUMN["meas_x"]], row[COLUMN["meas_y"]] = position
+        row[COLUMN["vx"]], row[COLUMN["vy"]] = _pick(state.velocity, jx, jy)
         if force_constants is not None:
             effort = _pick(state.effort, jx, jy)
-            trace[i, COLUMN["iq_x"]] = effort[0] / force_constants[0]
-            trace[i, COLUMN["iq_y"]] = effort[1] / force_constants[1]
+            row[COLUMN["iq_x"]] = effort[0] / force_constants[0]
+            row[COLUMN["iq_y"]] = effort[1] / force_constants[1]
     for axis in topics.AXES:
         held = 0.0
-        u = trace[:, COLUMN[f"u_{axis}"]]
+        u = column(trace, f"u_{axis}")
         for i, k in enumerate(ticks):
             held = commands[axis].get(k, held)
             u[i] = held
@@ -194,13 +188,12 @@ def drop_non_finite_ticks(trace: np.ndarray, ticks: np.ndarray
     A NaN or inf sample is never averaged into a metric: its tick is left out like a tick
     the recording does not have.
     """
-    columns = [COLUMN[name] for name in CHECKED_SIGNALS]
-    bad = ~np.isfinite(trace[:, columns])
+    bad = ~np.isfinite(columns(trace, *CHECKED_SIGNALS))
     rows = bad.any(axis=1)
     if not rows.any():
         return trace, ticks, ""
     signals = [label for label, hit in zip(CHECKED_SIGNALS.values(), bad.any(axis=0)) if hit]
-    first = float(trace[np.flatnonzero(rows)[0], COLUMN["t"]])
+    first = float(column(trace, "t")[np.flatnonzero(rows)[0]])
     note = (f"{int(rows.sum())} tick(s) with non-finite values ({', '.join(signals)}; the "
             f"first at t = {first:.3f} s) are left out of the metrics")
     return trace[~rows], ticks[~rows], note
@@ -227,9 +220,8 @@ def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> 
         path = preset.contour(name, within_travel=False)   # a recording, analysed
     except Exception:
         return False
-    t = bag_trace.trace[:, COLUMN["t"]]
-    expected = path.sample(t)[:, :2]
-    recorded = bag_trace.trace[:, [COLUMN["ref_x"], COLUMN["ref_y"]]]
+    expected = path.sample(column(bag_trace.trace, "t"))[:, :2]
+    recorded = columns(bag_trace.trace, "ref_x", "ref_y")
     return bool(np.max(np.abs(expected - recorded)) <= CONTOUR_MATCH_TOLERANCE)
 
 

@@ -1,11 +1,12 @@
 """Recorder node: every topic of a run into a rosbag2 MCAP bag, from the raw CDR bytes.
 
-Subscribes with ``raw=True`` and writes the received bytes unchanged (no deserialisation
-on the hot path), with the offered QoS profiles and the message definitions. The bag
-timestamp of a message is its own stamp (t_k), so a lockstep run gives the same bag
-contents every time. ``close()`` finishes the bag; the entrypoint calls it on SIGINT and
-SIGTERM too, so an interrupted run still leaves a readable bag. An existing output path is
-an error, never overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes
+Subscribes to every topic of ``stage_contract.topics.TOPICS`` with ``raw=True`` and its
+QoS, and writes the received bytes unchanged (no deserialisation on the hot path), with
+the offered QoS profiles and the message definitions. The bag timestamp of a message is
+its own stamp (t_k), so a lockstep run gives the same bag contents every time.
+``close()`` finishes the bag; the entrypoint calls it on SIGINT and SIGTERM too, so an
+interrupted run still leaves a readable bag. An existing output path is an error, never
+overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes
 of the topics it asks for.
 
 A write that fails (a full disk) does not raise inside the executor: the recorder stops
@@ -19,22 +20,9 @@ from pathlib import Path
 from rclpy.node import Node
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from stage_contract import ros as contract
 from stage_contract import topics
-from xy_stage_analysis.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
-
-QOS_OF_TOPIC = {
-    topics.CLOCK: contract.CLOCK_QOS,
-    topics.JOINT_STATES: contract.STATE_QOS,
-    topics.SETPOINT: contract.SETPOINT_QOS,
-    topics.DIAGNOSTICS: contract.DIAGNOSTICS_QOS,
-}
-
-
-def message_class(type_name: str):
-    package, _, name = type_name.split("/")
-    module = __import__(f"{package}.msg", fromlist=[name])
-    return getattr(module, name)
+from stage_contract.ros import message_class, topic_qos
+from xy_stage_analysis.bag import bag_qos, stamp_of_cdr, typestore
 
 
 class RecorderNode(Node):
@@ -49,15 +37,15 @@ class RecorderNode(Node):
         self.error: OSError | None = None   # the first failed write (then nothing more)
         store = typestore()
         self.subscriptions_by_topic = {}
-        for topic, type_name in recorded_topics():
-            qos = QOS_OF_TOPIC.get(topic, contract.COMMAND_QOS)
-            connection = self.writer.add_connection(topic, type_name, typestore=store,
-                                                    offered_qos_profiles=[to_bag_qos(qos)])
+        for entry in topics.TOPICS:
+            topic = entry.name
+            connection = self.writer.add_connection(topic, entry.type, typestore=store,
+                                                    offered_qos_profiles=[bag_qos(topic)])
             wants = sink is not None and topic in sink.topics
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(type_name), topic,
+                message_class(entry.type), topic,
                 lambda data, c=connection, t=topic, w=wants: self.on_message(c, t, data, w),
-                qos, raw=True)
+                topic_qos(topic), raw=True)
             self.counts[topic] = 0
 
     def on_message(self, connection, topic: str, data: bytes, to_sink: bool) -> None:

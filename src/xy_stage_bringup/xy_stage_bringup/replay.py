@@ -15,37 +15,29 @@ import sys
 import time
 from pathlib import Path
 
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from stage_contract.ros import UnknownMessageType, message_class, topic_qos
 from xy_stage_analysis.bag import BagError, BagReader
 
 
-def message_class(type_name: str):
-    """The rclpy message class of a ROS type name ``package/msg/Name``."""
-    parts = type_name.split("/")
-    if len(parts) != 3 or not all(parts):
-        raise BagError(f"message type {type_name!r} in the bag is not a ROS 2 type name "
-                       "(package/msg/Name): it cannot be published")
-    package, kind, name = parts
+def publisher_class(type_name: str):
+    """The rclpy message class of a type recorded in the bag (``ros.message_class``)."""
     try:
-        module = __import__(f"{package}.{kind}", fromlist=[name])
-        return getattr(module, name)
-    except (ImportError, AttributeError) as exc:
-        raise BagError(f"unknown message type {type_name!r} in the bag: no Python "
-                       f"module provides it here") from exc
+        return message_class(type_name)
+    except UnknownMessageType as exc:
+        raise BagError(f"{exc}, in the bag: it cannot be published") from exc
 
 
 def qos_of(connection):
-    """The QoS the bag recorded as offered for this topic (else the contract's)."""
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
-
-    from stage_contract import ros
-    from xy_stage_bringup.recorder import QOS_OF_TOPIC
+    """The QoS the bag recorded as offered for this topic (else the topic table's)."""
     offered = getattr(connection.ext, "offered_qos_profiles", None) or []
     if offered:
         q = offered[0]
         return QoSProfile(history=HistoryPolicy(q.history.value), depth=max(int(q.depth), 1),
                           reliability=ReliabilityPolicy(q.reliability.value),
                           durability=DurabilityPolicy(q.durability.value))
-    return QOS_OF_TOPIC.get(connection.topic, ros.COMMAND_QOS)
+    return topic_qos(connection.topic)
 
 
 def check_rate(rate: float) -> float:
@@ -81,7 +73,7 @@ def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: 
         if missing:
             raise BagError(f"{bag}: no such topic in the bag: {', '.join(missing)} (it has: "
                            f"{', '.join(sorted(c.topic for c in reader.connections))})")
-        publishers = {c.id: node.create_publisher(message_class(c.msgtype), c.topic, qos_of(c))
+        publishers = {c.id: node.create_publisher(publisher_class(c.msgtype), c.topic, qos_of(c))
                       for c in connections}
         deadline = time.monotonic() + wait_for_subscribers
         while time.monotonic() < deadline and \
