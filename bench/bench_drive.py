@@ -34,8 +34,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_graph import deadline_loop_baseline  # noqa: E402
 
 from xy_stage_bringup.ros_env import isolate  # noqa: E402
+from contour_planner.contours import CONTOUR_NAMES  # noqa: E402
 
-CONTOURS = ("star", "circle", "four_leaf", "window")
+CONTOURS = CONTOUR_NAMES
 LAWS = ("sgn", "sat", "afsmc")
 # the targets of the issue
 RTT_P50_US, RTT_P99_US, LATE_RATE, ATE_RATIO = 1000.0, 5000.0, 0.005, 1.25
@@ -111,7 +112,7 @@ def run_line(label: str, r: dict) -> str:
         stale = f" (drive: {_f(r['drive_stale_rate'], 100, 2)} % without the answer)"
     return (f"{label}{fault}{rtt} latency {_f(r['latency_p50_us'], 1e-3, 2)}/"
             f"{_f(r['latency_p99_us'], 1e-3, 2)} ms late/missing "
-            f"{_f(r['late_or_missing_rate'], 100, 2)} %{stale} ATE {_f(r['ATE_um'], 1, 1)} um")
+            f"{_f(r['late_or_missing_rate'], 100, 2)} %{stale} ATE {_f(r['ATE_um'], 1, 1)} µm")
 
 
 def verdict(row: dict) -> list[str]:
@@ -135,7 +136,7 @@ def verdict(row: dict) -> list[str]:
 def table(rows: list[dict]) -> str:
     """A markdown table: absolute numbers of the bridge, its ratios to the simulated stage."""
     head = ("| contour | law | fault | rtt p50 / p99 [ms] | latency p50 / p99 [ms] bridge (sim) | "
-            "late+missing [%] bridge / drive (sim) | ATE [um] bridge / sim = ratio | "
+            "late+missing [%] bridge / drive (sim) | ATE [µm] bridge / sim = ratio | "
             "floor misses [%] | targets missed |")
     lines = [head, "|" + "---|" * 9]
     for row in rows:

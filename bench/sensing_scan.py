@@ -5,7 +5,7 @@
 Every variant is the realistic preset (config/realistic.yaml) with a few parameters
 changed in memory, run on the four contours with every law (the batch engine, as
 ``xystage batch``). Prints Markdown tables, one row per variant, with the mean over the
-contours of ATE [um] and TV [A/s] (and the worst contour's TV) per law:
+contours of ATE [µm] and TV [A/s] (and the worst contour's TV) per law:
 
 1. the estimator: the drive's backward difference against the observer, on the same
    sensing (and exact sensing, i.e. `tuned`, for reference);
@@ -60,7 +60,7 @@ def summarise(preset: Preset) -> dict:
 
 def table(title: str, rows: dict) -> str:
     lines = [f"### {title}", "", "| variant | " + " | ".join(
-        f"{law} ATE [um] | {law} TV mean (max) [A/s]" for law in CONTROLLER_NAMES) + " |",
+        f"{law} ATE [µm] | {law} TV mean (max) [A/s]" for law in CONTROLLER_NAMES) + " |",
         "|---|" + "---:|" * (2 * len(CONTROLLER_NAMES))]
     for label, result in rows.items():
         cells = []
@@ -129,7 +129,7 @@ def main() -> None:
     noise.update({f"noise {sigma * 1e9:g} nm RMS": summarise(
         variant(realistic, f"noise {sigma}", stage={"position_noise": sigma}))
         for sigma in (0.0, 2e-8)})
-    noise["encoder 1 um (noise 5 nm)"] = summarise(
+    noise["encoder 1 µm (noise 5 nm)"] = summarise(
         variant(realistic, "1 um", stage={"encoder_resolution": 1e-6}))
     delay = {
         "delay 1 sample, observer told (observer_delay 1)": summarise(variant(

@@ -12,7 +12,7 @@ term, i.e. they run at the same k1, current limit, universes and adaptation rate
 Prints Markdown tables: baseline; each change alone; the changes applied cumulatively; the
 full design with each change left out; finer splits; scans around the tuned values; and the
 tuned preset on changed plants (what-ifs, not part of the design). Columns: mean over the
-contours of ATE [um] and TV [A/s] (and the worst contour's TV) per controller.
+contours of ATE [µm] and TV [A/s] (and the worst contour's TV) per controller.
 """
 from __future__ import annotations
 
@@ -93,8 +93,8 @@ def row(label: str, summary: dict) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-HEADER = ("| variant | sgn ATE [um] | sgn TV mean (max) [A/s] | sat ATE [um] "
-          "| sat TV mean (max) [A/s] | afsmc ATE [um] | afsmc TV mean (max) [A/s] |\n"
+HEADER = ("| variant | sgn ATE [µm] | sgn TV mean (max) [A/s] | sat ATE [µm] "
+          "| sat TV mean (max) [A/s] | afsmc ATE [µm] | afsmc TV mean (max) [A/s] |\n"
           "|---|---:|---:|---:|---:|---:|---:|")
 
 
@@ -169,8 +169,8 @@ def main(argv=None) -> int:
         "ideal current source (current_loop false)": {"current_loop": False},
         "mass +30 % (mass_uncertainty)": {"mass_uncertainty": 0.3},
         "current-loop bandwidth 300 Hz": {"current_bandwidth": 300.0},
-        "encoder 0.1 um (velocity by backward difference)": {"encoder_resolution": 1e-7},
-        "encoder 1 um": {"encoder_resolution": 1e-6},
+        "encoder 0.1 µm (velocity by backward difference)": {"encoder_resolution": 1e-7},
+        "encoder 1 µm": {"encoder_resolution": 1e-6},
     }
     for label, change in what_ifs.items():
         nodes = copy.deepcopy(tuned.nodes)

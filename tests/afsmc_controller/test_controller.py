@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from afsmc_controller.controller import (CONTROLLER_NAMES, AdaptiveState, ControllerParams,
+from afsmc_controller.controller import (AFSMC, CONTROLLER_NAMES, LAW, LAWS, PID_FF, SAT,
+                                         SAT_PHI, SGN, AdaptiveState, ControllerParams,
                                          adapt, control_step, controller_step, eta_delta,
                                          initial_adaptive_state, project_onto_ball)
 from afsmc_controller.estimator import initial_estimator_state
@@ -275,3 +276,13 @@ def test_numba_and_plain_python_control_steps_agree(law, estimator):
         np.testing.assert_allclose(out_a, out_b, rtol=1e-13, atol=1e-15)
     for x, y in zip((*a, *ea), (*b, *eb)):
         np.testing.assert_allclose(x, y, rtol=1e-13)
+
+
+def test_the_law_registry_gives_each_law_its_id_and_its_constants():
+    assert [LAWS.index(LAW[name]) for name in ("sgn", "sat", "sat_phi", "pid_ff", "afsmc")] == [
+        SGN, SAT, SAT_PHI, PID_FF, AFSMC]
+    assert CONTROLLER_NAMES == tuple(law.name for law in LAWS)
+    fields = set(ControllerParams._fields)
+    for law in LAWS:
+        assert all(field in fields for _, field, _ in law.constants), law.name
+    assert [law.name for law in LAWS if law.adaptive_switch] == ["afsmc"]

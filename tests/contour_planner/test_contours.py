@@ -4,8 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from contour_planner.contours import (CONTOUR_NAMES, Arc, ContourError, Line, feed_profile,
-                                      make_contour)
+from contour_planner.contours import (CONTOUR_NAMES, SHAPES, SIZE_PARAMETERS, Arc, ContourError,
+                                      Line, feed_profile, make_contour, one_size)
+from contour_planner.parameters import PLANNER_PARAMETERS
 
 DT = 1e-4
 LENGTHS = {"star": 5 * 0.025, "circle": 2 * math.pi * 0.025, "four_leaf": 4 * math.pi * 0.0075,
@@ -134,3 +135,15 @@ def test_non_positive_size_or_duration_is_an_error(kwargs):
 def test_window_corner_radius_must_fit():
     with pytest.raises(ContourError, match="corner_radius"):
         make_contour("window", window_side=0.02, window_corner_radius=0.01)
+
+
+def test_the_registry_gives_every_contour_its_sizes_as_planner_parameters():
+    assert CONTOUR_NAMES == tuple(shape.name for shape in SHAPES)
+    for size in SIZE_PARAMETERS:
+        spec = PLANNER_PARAMETERS[size.name]
+        assert spec["default"] == size.default and spec["range"] == (1e-6, size.high)
+    assert set(one_size(0.01)) == {shape.sizes[0].name for shape in SHAPES}
+    shifted = make_contour("window", window_side=0.02, window_corner_radius=0.005)
+    assert shifted.length == pytest.approx(4 * (0.02 - 2 * 0.005) + 2 * math.pi * 0.005)
+    with pytest.raises(TypeError, match="unknown size"):
+        make_contour("star", star_size=0.01)

@@ -1,7 +1,12 @@
-"""The ROS side of the contract: the heap freeze before real-time work."""
+"""The ROS side of the contract: the heap freeze before real-time work, the message classes
+and QoS profiles of the topic table."""
 import gc
 
-from stage_contract.ros import freeze_heap
+import pytest
+from rclpy.qos import DurabilityPolicy
+
+from stage_contract import topics
+from stage_contract.ros import UnknownMessageType, freeze_heap, message_class, topic_qos
 
 
 def test_freeze_heap_takes_the_objects_alive_now_out_of_the_collectors_reach():
@@ -15,3 +20,17 @@ def test_freeze_heap_takes_the_objects_alive_now_out_of_the_collectors_reach():
         assert id(later) in {id(o) for o in gc.get_objects()}   # new objects: collected as usual
     finally:
         gc.unfreeze()                                   # the rest of the session as before
+
+
+def test_every_topic_has_its_message_class_and_profile():
+    for topic in topics.TOPICS:
+        assert message_class(topic.type).__name__ == topic.type.split("/")[-1]
+        spec = topics.QOS_PROFILES[topic.qos]
+        profile = topic_qos(topic.name)
+        assert profile.depth == spec.depth
+        assert (profile.durability == DurabilityPolicy.TRANSIENT_LOCAL) == spec.transient_local
+    for name in ("", "Odometry", "nav_msgs/Odometry"):
+        with pytest.raises(UnknownMessageType, match="not a ROS 2 type name"):
+            message_class(name)
+    with pytest.raises(UnknownMessageType, match="no Python module"):
+        message_class("no_such_package/msg/Thing")

@@ -1,9 +1,11 @@
 """Reading bags from other tools: no metadata, a truncated MCAP, missing topics, unknown types."""
 import numpy as np
 import pytest
+from rosbags.interfaces import QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from xy_stage_analysis.bag import BagError, BagReader, read_messages, typestore
+from stage_contract import ros, topics
+from xy_stage_analysis.bag import BagError, BagReader, bag_qos, read_messages, typestore
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
@@ -176,3 +178,15 @@ def test_truncation_note_says_how_much_was_kept(tmp_path):
         kept = sum(1 for _ in reader.messages())
         assert f"after {kept} messages" in reader.note
         assert "ends in the middle of a record" in reader.note
+
+
+def test_the_bag_lists_the_qos_the_ros_profiles_offer():
+    """bag_qos (plain data, no rclpy) says what the recorder's rclpy profiles are."""
+    for topic in [*topics.TOPICS, topics.Topic("/other", "std_msgs/msg/Empty", "command", "")]:
+        profile = ros.topic_qos(topic.name)
+        qos = bag_qos(topic.name)
+        assert (qos.history.value, qos.depth, qos.reliability.value, qos.durability.value,
+                qos.liveliness.value) == (int(profile.history), profile.depth,
+                                          int(profile.reliability), int(profile.durability),
+                                          int(profile.liveliness)), topic.name
+        assert qos.deadline == qos.lifespan == QosTime(0, 0)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from afsmc_controller.controller import CONTROLLER_NAMES
-from xy_stage_analysis.batch import COLUMN, run_batch, run_case
+from xy_stage_analysis.batch import (COLUMN, COLUMNS, ClosedLoop, Column, column, columns,
+                                     run_batch, run_case, run_contour)
 from xy_stage_analysis.presets import load_preset
 
 @pytest.mark.parametrize("which", ["short_preset", "smooth_sensing_preset"])
@@ -119,3 +120,27 @@ def test_every_contour_is_checked_before_the_first_case(make_preset):
     with pytest.raises(PresetError, match="contour window spans x = -200.000 .. 200.000 mm"):
         run_batch(preset, ("star", "window"), ("sgn",), progress=lambda *a: done.append(a))
     assert done == []                               # star did not run first
+
+
+def test_the_engine_runs_on_core_objects_without_a_preset(short_preset):
+    """A ClosedLoop of plants and controllers and a Contour are all the engine takes;
+    the preset only builds them."""
+    preset = load_preset(short_preset)
+    loop = ClosedLoop(preset.plant("x"), preset.plant("y"), preset.controller("x", "sat"),
+                      preset.controller("y", "sat"), preset.sample_time, preset.substeps)
+    assert loop == preset.closed_loop("sat") and loop.law == "sat"
+    trace, metrics = run_contour(loop, preset.contour("circle"))
+    case = run_case(preset, "circle", "sat")
+    np.testing.assert_array_equal(trace, case.trace)
+    assert metrics == case.metrics
+
+
+def test_the_trace_has_one_column_table():
+    assert [c.name for c in Column] == list(COLUMNS) and [int(c) for c in Column] == list(
+        range(len(COLUMNS)))
+    assert all(COLUMN[name] == Column[name] for name in COLUMNS)
+    trace = np.arange(3.0 * len(COLUMNS)).reshape(3, len(COLUMNS))
+    assert np.shares_memory(columns(trace, "ref_x", "ref_y"), trace)     # neighbours: a view
+    np.testing.assert_array_equal(columns(trace, "u_y", "t"),
+                                  trace[:, [COLUMN["u_y"], COLUMN["t"]]])
+    np.testing.assert_array_equal(column(trace, "s_x"), trace[:, Column.s_x])

@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from contour_planner.contours import make_contour
-from xy_stage_analysis.metrics import high_frequency_rms, total_variation_rate, tracking_metrics
+from xy_stage_analysis.metrics import (METRIC, METRICS, REPORT_METRICS, SUMMARY_METRICS,
+                                       high_frequency_rms, summary_text, total_variation_rate,
+                                       tracking_metrics)
 
 TS = 1e-3
 
@@ -59,3 +61,19 @@ def test_contour_error_is_the_distance_to_the_path():
     m = tracking_metrics(ref, lagging, np.zeros_like(ref), 0.01, circle)
     assert m["contour_error_um"] == pytest.approx(2.5, rel=1e-6)
     assert m["ATE_um"] > 10 * m["contour_error_um"]
+
+
+def test_the_table_names_every_metric_once_in_micrometres_and_computes_it():
+    keys = [m.key for m in METRICS]
+    assert len(keys) == len(set(keys)) and set(REPORT_METRICS) | set(SUMMARY_METRICS) <= set(keys)
+    for m in METRICS:
+        assert "um" not in m.label and "um" not in m.unit
+        assert m.key.endswith("_um") == (m.unit == "µm")
+    circle = make_contour("circle")
+    ref = circle.sample(np.linspace(0, 10, 101))[:, 0:2]
+    assert list(tracking_metrics(ref, ref, np.zeros_like(ref), 0.1, circle)) == [
+        *(m.key for m in METRICS if not m.needs_contour), "samples",
+        *(m.key for m in METRICS if m.needs_contour)]
+    assert METRIC["ATE_um"].label == "ATE E_M [µm]"
+    line = summary_text({"ATE_um": 1.23456, "TV_A_per_s": 345.67, "samples": 3})
+    assert line == "ATE 1.235 µm, TV 345.7 A/s"

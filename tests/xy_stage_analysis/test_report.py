@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from xy_stage_analysis.batch import COLUMN, run_batch, run_case
+from xy_stage_analysis.batch import column, run_batch, run_case
 from xy_stage_bringup.cli import main
 from xy_stage_analysis.presets import load_preset
 from xy_stage_analysis.report import (COLOURS, batch_runs, breakaway_forces, error_magnification,
@@ -44,9 +44,9 @@ def test_report_of_recorded_runs_equals_the_batch_cases(lockstep_run, short_pres
     table = json.loads((tmp_path / "r" / "table.json").read_text())
     assert table["columns"] == ["sat (lockstep)", "afsmc (resim)"]
     preset = load_preset(short_preset)
-    for column, law in (("sat (lockstep)", "sat"), ("afsmc (resim)", "afsmc")):
+    for key, law in (("sat (lockstep)", "sat"), ("afsmc (resim)", "afsmc")):
         expected = run_case(preset, "circle", law).metrics
-        cell = table["cells"][column]["circle"]
+        cell = table["cells"][key]["circle"]
         assert {k: cell[k] for k in expected} == expected
     assert (tmp_path / "r" / "circle.png").read_bytes().startswith(PNG)
 
@@ -99,7 +99,7 @@ def test_a_command_beyond_the_breakaway_force_is_not_called_stuck():
     forward, backward = breakaway_forces(run.preset.plant("x"))
     trace = run.trace.copy()
     # between the backward and the forward threshold: F_S + |F_L| alone would call it stuck
-    trace[:, COLUMN["u_x"]] = -0.5 * (forward + backward) / run.preset.plant("x").force_constant
+    column(trace, "u_x")[:] = -0.5 * (forward + backward) / run.preset.plant("x").force_constant
     [note] = explain_failures([dataclasses.replace(run, trace=trace)])
     assert "never broke away" not in note
     assert "friction alone does not explain" in note

@@ -12,7 +12,7 @@ import rerun.chunk as rc
 from stage_contract import topics
 from xy_stage_analysis import rerun_sink
 from xy_stage_analysis.bag import typestore
-from xy_stage_analysis.batch import COLUMN, run_case
+from xy_stage_analysis.batch import columns, run_case
 from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_analysis.presets import load_preset
 from xy_stage_analysis.rerun_sink import (AXIS_COLOUR, CONTOUR_ERROR_COLOUR, REFERENCE_COLOUR,
@@ -133,7 +133,7 @@ def test_contour_error_equals_the_batch_engine(star_run, star_recording, short_p
     _, summary, _ = star_run
     preset = load_preset(short_preset)
     batch = run_case(preset, "star", "afsmc")
-    expected = preset.contour("star").distance(batch.trace[:, [COLUMN["x"], COLUMN["y"]]]) * 1e6
+    expected = preset.contour("star").distance(columns(batch.trace, "x", "y")) * 1e6
     t, recorded = scalars(star_recording, "/contour_error")
     np.testing.assert_allclose(t, batch.column("t"), rtol=0, atol=1e-12)   # stored in ns
     np.testing.assert_allclose(recorded, expected, rtol=0, atol=1e-9)

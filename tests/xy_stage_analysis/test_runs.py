@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from xy_stage_analysis.bag import BagError
-from xy_stage_analysis.batch import COLUMN, run_case
+from xy_stage_analysis.batch import COLUMN, column, run_case
 from xy_stage_analysis.presets import load_preset
 from xy_stage_analysis.runs import load_run
 
@@ -57,7 +57,7 @@ def test_trace_columns_the_bag_lacks_are_nan(lockstep_run):
     assert not np.isnan(run.column("iq_x")).any()
     assert run.column("iq_x")[0] == 0.0
     assert np.allclose(run.column("iq_x")[1:], run.column("u_x")[:-1], rtol=1e-12, atol=0)
-    assert not np.isnan(run.trace[:, COLUMN["g_hat_x"]]).any()
+    assert not np.isnan(column(run.trace, "g_hat_x")).any()
 
 
 def test_states_missed_at_the_start_keep_the_contour_time(lockstep_run, short_preset, tmp_path):

@@ -14,7 +14,7 @@ import pytest
 from afsmc_controller.controller import CONTROLLER_NAMES
 from stage_contract import topics
 from xy_stage_analysis.bag import read_messages, recorded_topics
-from xy_stage_analysis.batch import COLUMN, run_case
+from xy_stage_analysis.batch import columns, run_case
 from xy_stage_analysis.metrics import tracking_metrics
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_analysis.presets import load_preset
@@ -64,16 +64,17 @@ def test_graph_with_noise_and_observer_reproduces_the_batch_engine(sensing_runs,
     assert summary["outcome"] == "finished", summary
     preset = load_preset(sensing_preset)
     batch = run_case(preset, "star", controller)
-    expected = batch.trace[:, [COLUMN["meas_x"], COLUMN["meas_y"]]]
+    expected = columns(batch.trace, "meas_x", "meas_y")
     graph = joint_positions(out / "bag")
     assert graph.shape == expected.shape
     np.testing.assert_array_equal(graph, expected)           # the same noise, bit for bit
     np.testing.assert_array_equal(commands(out / "bag"),
-                                  batch.trace[:, [COLUMN["u_x"], COLUMN["u_y"]]])
-    assert not np.array_equal(expected, batch.trace[:, [COLUMN["x"], COLUMN["y"]]])
+                                  columns(batch.trace, "u_x", "u_y"))
+    assert not np.array_equal(expected, columns(batch.trace, "x", "y"))
     # a recording sees the readings, not the true stage: its metrics are the batch trace's
     # measured on the readings
-    measured = tracking_metrics(batch.trace[:, 1:3], expected, batch.trace[:, 9:11],
+    measured = tracking_metrics(columns(batch.trace, "ref_x", "ref_y"), expected,
+                                columns(batch.trace, "u_x", "u_y"),
                                 preset.sample_time, preset.contour("star"))
     for key in ("ATE_um", "TV_A_per_s", "contour_error_um"):
         assert summary[key] == pytest.approx(measured[key], rel=1e-12)
@@ -85,7 +86,7 @@ def test_lockstep_graph_reproduces_the_batch_engine(lockstep_runs, short_preset,
     assert summary["outcome"] == "finished", summary
     batch = run_case(load_preset(short_preset), "star", controller)
     graph = joint_positions(out / "bag")
-    expected = batch.trace[:, [COLUMN["meas_x"], COLUMN["meas_y"]]]
+    expected = columns(batch.trace, "meas_x", "meas_y")
     assert graph.shape == expected.shape
     np.testing.assert_array_equal(graph, expected)           # bit for bit
     for key in ("ATE_um", "TESD_um", "TV_A_per_s", "HF_mA", "contour_error_um"):
@@ -173,7 +174,7 @@ def test_one_process_per_node_gives_the_same_trajectory(short_preset, tmp_path):
     assert summary["outcome"] == "finished", summary
     batch = run_case(load_preset(short_preset), "star", "sat")
     np.testing.assert_array_equal(joint_positions(tmp_path / "multi" / "bag"),
-                                  batch.trace[:, [COLUMN["meas_x"], COLUMN["meas_y"]]])
+                                  columns(batch.trace, "meas_x", "meas_y"))
 
 
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM

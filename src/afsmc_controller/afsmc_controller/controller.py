@@ -58,8 +58,40 @@ from stage_contract.kernels import njit
 from afsmc_controller.estimator import estimate, record_input
 from afsmc_controller.fuzzy import PSI_COUNT, RULE_COUNT, fuzzy_basis, switching_basis
 
-SGN, SAT, SAT_PHI, PID_FF, AFSMC = 0, 1, 2, 3, 4
-CONTROLLER_NAMES = ("sgn", "sat", "sat_phi", "pid_ff", "afsmc")   # the order of the tables
+SGN, SAT, SAT_PHI, PID_FF, AFSMC = 0, 1, 2, 3, 4     # ControllerParams.law: the index in LAWS
+
+
+class Law(NamedTuple):
+    """A control law of the registry, as parameters, tables and figures name and show it.
+
+    ``title``: what the ``controller`` parameter's description says it is ('' for none);
+    ``colour``: its line in the report's figures (a matplotlib colour); ``constants``: the
+    constants of its own that the report lists, as (symbol, ControllerParams field, format)
+    with their ``constants_unit``; ``adaptive_switch``: theta_p is adapted (AFSMC), so the
+    Rerun view shows the theta norms.
+    """
+
+    name: str
+    title: str
+    colour: str
+    constants: tuple = ()
+    constants_unit: str = ""
+    adaptive_switch: bool = False
+
+
+# The laws, in the order of the tables; a law's index here is its ``law`` id (SGN ...).
+LAWS = (
+    Law("sgn", "FSMC-sgn", "tab:red"),
+    Law("sat", "FSMC-sat with Delta", "tab:orange"),
+    Law("sat_phi", "FSMC-sat with AFSMC's boundary layer Phi", "tab:olive",
+        (("Φ", "phi_boundary_layer", ".4g"),)),
+    Law("pid_ff", "servo-drive position mode", "tab:green",
+        (("ω_p", "position_bandwidth", "g"), ("ω_v", "velocity_bandwidth", "g"),
+         ("ω_i", "velocity_integral_corner", "g")), "rad/s"),
+    Law("afsmc", "", "tab:blue", adaptive_switch=True),
+)
+LAW = {law.name: law for law in LAWS}
+CONTROLLER_NAMES = tuple(LAW)
 
 
 class ControllerParams(NamedTuple):

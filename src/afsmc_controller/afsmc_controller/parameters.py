@@ -7,12 +7,19 @@ from __future__ import annotations
 
 import math
 
-from afsmc_controller.controller import CONTROLLER_NAMES, ControllerParams
+from afsmc_controller.controller import CONTROLLER_NAMES, LAWS, ControllerParams
 from afsmc_controller.estimator import ESTIMATOR_NAMES, MAX_OBSERVER_DELAY
 
 DYNAMIC = ("k1", "r1", "r2", "r3", "eta", "disturbance_bound", "boundary_layer", "current_limit",
            "phi_boundary_layer", "position_bandwidth", "velocity_bandwidth",
            "velocity_integral_corner")
+
+
+def law_choices() -> str:
+    """The laws of ``controller.LAWS`` in words: ``sgn (FSMC-sgn), ... or afsmc``."""
+    names = [f"{law.name} ({law.title})" if law.title else law.name for law in LAWS]
+    return ", ".join(names[:-1]) + " or " + names[-1]
+
 
 NODE_PARAMETERS = {
     "axis": dict(default="x", choices=("x", "y"), description="the axis this node controls"),
@@ -23,9 +30,7 @@ NODE_PARAMETERS = {
 
 CONTROLLER_PARAMETERS = {
     "controller": dict(default="afsmc", choices=CONTROLLER_NAMES,
-                       description="control law: sgn (FSMC-sgn), sat (FSMC-sat with Delta), "
-                                   "sat_phi (FSMC-sat with AFSMC's boundary layer Phi), "
-                                   "pid_ff (servo-drive position mode) or afsmc"),
+                       description="control law: " + law_choices()),
     "sample_time": dict(default=0.001, range=(1e-5, 0.1),
                         description="control sample time Ts, the Euler step of the adaptive laws [s]"),
     "length_unit": dict(default=0.001, range=(1e-9, 1.0),

@@ -1,4 +1,5 @@
-"""The four reference contours of Table 1 and their feed profile (design.md §5.8). No ROS.
+"""The four reference contours of Table 1, their registry (``SHAPES``) and their feed profile
+(design.md §5.8). No ROS.
 
 A contour is a sequence of rest-to-rest *groups*; a group is a tangent-continuous chain
 of primitives (straight lines and circular arcs). Each contour lasts ``duration`` and
@@ -13,11 +14,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
-
-CONTOUR_NAMES = ("star", "circle", "four_leaf", "window")
-
 
 class ContourError(ValueError):
     """An unknown contour name, or a size or duration that is not positive."""
@@ -264,24 +263,70 @@ def window(side: float = 0.05, corner_radius: float = 0.01, offset=(0.0, 0.0)) -
     return (chain,)
 
 
+@dataclass(frozen=True)
+class SizeParameter:
+    """A size of a contour, a planner parameter (``/planner``): in metres, in (1e-6, high]."""
+
+    name: str
+    default: float
+    high: float
+    description: str
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A contour of the registry: its name, its sizes (the first is the one the
+    StartContour service's ``size`` sets) and ``groups(**sizes, offset=...)``, its groups."""
+
+    name: str
+    sizes: tuple[SizeParameter, ...]
+    groups: Callable[..., tuple]
+
+
+# The contours, in the order of the tables. A new contour is a function of its groups above
+# and one entry here: its sizes become planner parameters (contour_planner.parameters), and
+# its name a choice of /planner's ``contour``, of --contours and of the batch.
+SHAPES = (
+    Shape("star", (SizeParameter("star_side", 0.025, 1.0, "star side S [m]"),),
+          lambda star_side, offset: star(star_side, offset)),
+    Shape("circle", (SizeParameter("circle_radius", 0.025, 1.0, "circle radius R1 [m]"),),
+          lambda circle_radius, offset: circle(circle_radius, offset)),
+    Shape("four_leaf", (SizeParameter("four_leaf_radius", 0.0075, 1.0,
+                                      "four-leaf arc radius R2 [m]"),),
+          lambda four_leaf_radius, offset: four_leaf(four_leaf_radius, offset)),
+    Shape("window", (SizeParameter("window_side", 0.05, 1.0, "window outer side [m]"),
+                     SizeParameter("window_corner_radius", 0.01, 0.5,
+                                   "window corner radius R3 [m]")),
+          lambda window_side, window_corner_radius, offset: window(
+              window_side, window_corner_radius, offset)),
+)
+SHAPE = {shape.name: shape for shape in SHAPES}
+CONTOUR_NAMES = tuple(SHAPE)
+SIZE_PARAMETERS = tuple(size for shape in SHAPES for size in shape.sizes)
+
+
+def one_size(size: float) -> dict[str, float]:
+    """The size parameters that a single ``size`` [m] sets (StartContour): the first size
+    of every contour."""
+    return {shape.sizes[0].name: size for shape in SHAPES}
+
+
 def make_contour(name: str, duration: float = 10.0, ramp_time: float = 0.5, *,
-                 star_side: float = 0.025, circle_radius: float = 0.025,
-                 four_leaf_radius: float = 0.0075, window_side: float = 0.05,
-                 window_corner_radius: float = 0.01,
-                 offset: tuple[float, float] = (0.0, 0.0)) -> Contour:
-    """Build a contour of Table 1 by name, with its sizes in metres."""
-    if name not in CONTOUR_NAMES:
+                 offset: tuple[float, float] = (0.0, 0.0), **sizes: float) -> Contour:
+    """Build a contour of ``SHAPES`` by name, with its sizes in metres (keywords named as
+    the ``SIZE_PARAMETERS``, e.g. ``star_side``; the defaults for those not given)."""
+    if name not in SHAPE:
         raise ContourError(f"unknown contour {name!r}; valid contours: {', '.join(CONTOUR_NAMES)}")
-    for label, value in (("duration", duration), ("ramp_time", ramp_time),
-                         ("star_side", star_side), ("circle_radius", circle_radius),
-                         ("four_leaf_radius", four_leaf_radius), ("window_side", window_side),
-                         ("window_corner_radius", window_corner_radius)):
+    values = {size.name: size.default for size in SIZE_PARAMETERS}
+    unknown = sorted(set(sizes) - set(values))
+    if unknown:
+        raise TypeError(f"make_contour() got unknown size(s) {', '.join(unknown)}; "
+                        f"known: {', '.join(values)}")
+    values.update(sizes)
+    for label, value in (("duration", duration), ("ramp_time", ramp_time), *values.items()):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
             raise ContourError(f"{label} must be a positive number, got {value!r}")
-    groups = {
-        "star": lambda: star(star_side, offset),
-        "circle": lambda: circle(circle_radius, offset),
-        "four_leaf": lambda: four_leaf(four_leaf_radius, offset),
-        "window": lambda: window(window_side, window_corner_radius, offset),
-    }[name]()
+    shape = SHAPE[name]
+    groups = shape.groups(**{size.name: values[size.name] for size in shape.sizes},
+                          offset=offset)
     return Contour(name, groups, float(duration), float(ramp_time))

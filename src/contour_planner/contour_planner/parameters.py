@@ -1,7 +1,7 @@
 """Parameters of the planner node (``/planner`` in ``config/*.yaml``)."""
 from __future__ import annotations
 
-from contour_planner.contours import CONTOUR_NAMES, Contour, make_contour
+from contour_planner.contours import CONTOUR_NAMES, SIZE_PARAMETERS, Contour, make_contour
 
 PLANNER_PARAMETERS = {
     "contour": dict(default="star", choices=CONTOUR_NAMES, description="contour of Table 1"),
@@ -10,13 +10,8 @@ PLANNER_PARAMETERS = {
                      description="duration T of the contour; the end point is held after it [s]"),
     "ramp_time": dict(default=0.5, range=(1e-6, 1e3),
                       description="longest speed ramp T_r of a rest-to-rest group [s]"),
-    "star_side": dict(default=0.025, range=(1e-6, 1.0), description="star side S [m]"),
-    "circle_radius": dict(default=0.025, range=(1e-6, 1.0), description="circle radius R1 [m]"),
-    "four_leaf_radius": dict(default=0.0075, range=(1e-6, 1.0),
-                             description="four-leaf arc radius R2 [m]"),
-    "window_side": dict(default=0.05, range=(1e-6, 1.0), description="window outer side [m]"),
-    "window_corner_radius": dict(default=0.01, range=(1e-6, 0.5),
-                                 description="window corner radius R3 [m]"),
+    **{size.name: dict(default=size.default, range=(1e-6, size.high),
+                       description=size.description) for size in SIZE_PARAMETERS},
     "offset_x": dict(default=0.0, range=(-1.0, 1.0), description="shift of the contour in x [m]"),
     "offset_y": dict(default=0.0, range=(-1.0, 1.0), description="shift of the contour in y [m]"),
     "window": dict(default=200, range=(1, 100000),
@@ -31,7 +26,5 @@ def planner_contour(values: dict, name: str | None = None) -> Contour:
     """The contour that validated planner parameters describe (``name`` overrides it)."""
     return make_contour(
         name or values["contour"], values["duration"], values["ramp_time"],
-        star_side=values["star_side"], circle_radius=values["circle_radius"],
-        four_leaf_radius=values["four_leaf_radius"], window_side=values["window_side"],
-        window_corner_radius=values["window_corner_radius"],
-        offset=(values["offset_x"], values["offset_y"]))
+        offset=(values["offset_x"], values["offset_y"]),
+        **{size.name: values[size.name] for size in SIZE_PARAMETERS})

@@ -27,18 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from afsmc_controller.controller import CONTROLLER_NAMES
+from afsmc_controller.controller import CONTROLLER_NAMES, LAW, LAWS
 from xy_stage_analysis.files import write_text_atomic
+from xy_stage_analysis.metrics import METRIC, REPORT_METRICS
 from xy_stage_analysis.outputs import check_new_folder, staged_folder, writing
 from xy_stage_analysis.presets import NODE_SCHEMAS
 from xy_stage_analysis.runs import Run
 from xy_stage_sim.plant import AxisPlant
 
-TABLE_KEYS = (("ATE_um", "ATE E_M [µm]"), ("TESD_um", "TESD E_STD [µm]"),
-              ("contour_error_um", "contour error [µm]"), ("max_error_um", "max error [µm]"),
-              ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* > 50 Hz [mA]"))
-COLOURS = {"sgn": "tab:red", "sat": "tab:orange", "sat_phi": "tab:olive", "pid_ff": "tab:green",
-           "afsmc": "tab:blue"}
+COLOURS = {law.name: law.colour for law in LAWS}
 SPARE_COLOURS = ("tab:purple", "tab:brown", "tab:pink", "tab:cyan", "tab:gray")
 ERROR_SHARE = 0.1          # the XY figure magnifies the largest error to at most 10 % of the
                            # path's size (a round factor: it shows at 4-10 %)
@@ -81,8 +78,8 @@ def table_of(runs: list[Run]) -> dict:
 def markdown_table(table: dict) -> str:
     columns, contours, cells = table["columns"], table["contours"], table["cells"]
     lines = ["| | " + " | ".join(columns) + " |", "|---|" + "---:|" * len(columns)]
-    for key, title in TABLE_KEYS:
-        lines.append(f"| **{title}** |" + " |" * len(columns))
+    for key in REPORT_METRICS:
+        lines.append(f"| **{METRIC[key].label}** |" + " |" * len(columns))
         for contour in contours:
             values = [cells[c].get(contour, {}).get(key) for c in columns]
             lines.append(f"| {contour} | " + " | ".join(
@@ -198,17 +195,26 @@ def conditions(runs: list[Run]) -> str:
                 p = run.preset.controller("x", law)
             except Exception:
                 continue
-            extra = {"sat_phi": f"Φ = {p.phi_boundary_layer:.4g}",
-                     "pid_ff": f"ω_p, ω_v, ω_i = {p.position_bandwidth:g}, "
-                               f"{p.velocity_bandwidth:g}, {p.velocity_integral_corner:g} rad/s"}
+            own = law_constants(p, law)
             estimator = ("observer" if p.estimator else "difference (the drive's reading)")
             if p.estimator:
                 estimator += (f", ω_o = {p.observer_bandwidth:g} rad/s, Kt/M = {p.model_gain:.4g}, "
                               f"B/M = {p.model_damping:.4g} 1/s, delay {p.observer_delay}")
             out.append(f"\n- {law} (x axis): estimator {estimator}"
-                       + (f"; {extra[law]}" if law in extra else "") + ".")
+                       + (f"; {own}" if own else "") + ".")
         out.append("")
     return "\n".join(out)
+
+
+def law_constants(p, law: str) -> str:
+    """The constants of a law's own (``Law.constants``) as the conditions list them, e.g.
+    ``ω_p, ω_v, ω_i = 100, 400, 100 rad/s``; '' for a law without any."""
+    entry = LAW.get(law)
+    if entry is None or not entry.constants:
+        return ""
+    symbols = ", ".join(symbol for symbol, _, _ in entry.constants)
+    values = ", ".join(format(getattr(p, field), spec) for _, field, spec in entry.constants)
+    return f"{symbols} = {values}" + (f" {entry.constants_unit}" if entry.constants_unit else "")
 
 
 def breakaway_forces(plant: AxisPlant) -> tuple[float, float]:

@@ -44,7 +44,9 @@ import rerun.blueprint as rrb
 
 from stage_contract import topics
 from xy_stage_analysis.bag import typestore
+from afsmc_controller.controller import LAW
 from xy_stage_analysis.files import write_bytes_atomic
+from xy_stage_analysis.metrics import METRIC
 
 TIMELINE = "time"              # s since the contour's start (the first setpoint)
 TICK_TIMELINE = "tick"
@@ -81,11 +83,6 @@ TIMING_SERIES = {
     "deadline_misses": ("/timing/count/deadline_misses", "deadline misses", (245, 215, 40)),
 }
 
-STATE_TYPE = "sensor_msgs/msg/JointState"
-SETPOINT_TYPE = "stage_interfaces/msg/ContourSetpoint"
-COMMAND_TYPE = "stage_interfaces/msg/AxisCommand"
-CONTROLLER_STATE_TYPE = "stage_interfaces/msg/ControllerState"
-DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 UNIT_NAMES = {1.0: "m", 1e-3: "mm", 1e-6: "µm"}
 
 
@@ -272,7 +269,7 @@ def blueprint(layout: Layout = Layout()) -> rrb.Blueprint:
     signals = rrb.Vertical(
         _series_view("/position", "position [mm]"),
         _series_view("/tracking_error", "tracking error e = y_m − x [µm]"),
-        _series_view("/contour_error", "contour error [µm]"),
+        _series_view("/contour_error", METRIC["contour_error_um"].label),
         _series_view("/current", "current command i_q* [A]"))
     adaptation = [_series_view("/adaptation/s", f"sliding variable s [{layout.s_unit}]")]
     if layout.adaptation:
@@ -299,9 +296,7 @@ class Collector:
     the tick difference x Ts). ``joint_names``: the x and y joints of the JointState.
     """
 
-    topics = {topics.JOINT_STATES, topics.SETPOINT, topics.DIAGNOSTICS,
-              *(topics.command_topic(a) for a in topics.AXES),
-              *(topics.controller_state_topic(a) for a in topics.AXES)}
+    topics = {t.name for t in topics.TOPICS if t.name != topics.CLOCK}
 
     def __init__(self, sample_time: float | None = None, joint_names=("x", "y")):
         self.store = typestore()
@@ -324,7 +319,7 @@ class Collector:
     def add(self, topic: str, data: bytes) -> None:
         store = self.store
         if topic == topics.JOINT_STATES:
-            msg = store.deserialize_cdr(data, STATE_TYPE)
+            msg = store.deserialize_cdr(data, topics.JOINT_STATE_TYPE)
             if self._joints is None:
                 from xy_stage_analysis.bag import BagError
                 from xy_stage_analysis.runs import joint_indices
@@ -333,18 +328,18 @@ class Collector:
                 except BagError:          # never fail a run over a picture: the first two
                     self._joints = (0, 1)
             i, j = self._joints
-            self.states[_stamp(msg.header)] = (msg.position[i], msg.position[j])
+            self.states[topics.stamp_ns(msg.header.stamp)] = (msg.position[i], msg.position[j])
         elif topic == topics.SETPOINT:
-            msg = store.deserialize_cdr(data, SETPOINT_TYPE)
+            msg = store.deserialize_cdr(data, topics.SETPOINT_TYPE)
             tick = int(msg.tick)
             self.setpoints[tick] = (msg.x, msg.y)
             if self.first_setpoint is None:
                 self.first_setpoint = tick
                 self.contour = msg.contour
             if len(self.setpoint_stamps) < 2 and all(tick != k for k, _ in self.setpoint_stamps):
-                self.setpoint_stamps.append((tick, _stamp(msg.header)))
+                self.setpoint_stamps.append((tick, topics.stamp_ns(msg.header.stamp)))
         elif topic == topics.DIAGNOSTICS:
-            msg = store.deserialize_cdr(data, DIAGNOSTICS_TYPE)
+            msg = store.deserialize_cdr(data, topics.DIAGNOSTICS_TYPE)
             values = {}
             for status in msg.status:
                 for kv in status.values:
@@ -355,12 +350,12 @@ class Collector:
                             pass
             if values:
                 self.timing_seen = True
-                self.diagnostics.append((_stamp(msg.header), values))
+                self.diagnostics.append((topics.stamp_ns(msg.header.stamp), values))
         elif topic.endswith("/command"):
-            msg = store.deserialize_cdr(data, COMMAND_TYPE)
+            msg = store.deserialize_cdr(data, topics.COMMAND_TYPE)
             self.commands[topic.split("/")[1]][int(msg.tick)] = msg.current
         else:
-            msg = store.deserialize_cdr(data, CONTROLLER_STATE_TYPE)
+            msg = store.deserialize_cdr(data, topics.CONTROLLER_STATE_TYPE)
             self.controller = self.controller or msg.controller
             self.internals[msg.axis][int(msg.tick)] = (msg.s, msg.theta_f_norm,
                                                        msg.theta_g_norm, msg.theta_p_norm)
@@ -419,10 +414,6 @@ class Collector:
             out.append((tick, (tick - self.first_setpoint) * self.sample_time, values))
         self.diagnostics = []
         return out
-
-
-def _stamp(header) -> int:
-    return topics.stamp_to_ns(header.stamp.sec, header.stamp.nanosec)
 
 
 # ------------------------------------------------------------------ the Rerun stream
@@ -783,7 +774,8 @@ def _write_rrd(bag_path, rrd_path: Path, recording_name, stop) -> int | None:
         path = reference_path(contour, collector.sample_time) if contour is not None else None
         drawn = np.vstack([rows.reference, rows.position] + ([path] if path is not None else []))
         theta = rows.theta.reshape(len(rows), -1)
-        adaptation = collector.controller == "afsmc" and bool(np.isfinite(theta).any())
+        law = LAW.get(collector.controller)
+        adaptation = law is not None and law.adaptive_switch and bool(np.isfinite(theta).any())
         layout = Layout(box_mm=xy_box(drawn * 1e3), adaptation=adaptation,
                         timing=bool(diagnostics), s_unit=s_unit)
         if contour is not None:

@@ -31,6 +31,7 @@ from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, bag_qos, deserializer, typestore
 from xy_stage_analysis.batch import COLUMN, column, simulate_reference
 from xy_stage_analysis.files import write_json_atomic
+from xy_stage_analysis.metrics import METRIC, SUMMARY_METRICS
 from xy_stage_analysis.outputs import check_new_folder, staged_folder, writing
 from xy_stage_analysis.presets import Preset, load_preset, write_parameter_file
 from xy_stage_analysis.runs import bag_run_metrics, run_folder, run_folder_preset, trace_from_bag
@@ -258,14 +259,13 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
 
 
 def format_comparison(summary: dict) -> str:
-    keys = (("ATE_um", "ATE [um]"), ("TESD_um", "TESD [um]"),
-            ("contour_error_um", "contour error [um]"), ("TV_A_per_s", "TV [A/s]"),
-            ("HF_mA", "HF [mA]"))
+    """The re-simulation's metrics (``metrics.SUMMARY_METRICS``) beside the recorded run's."""
     source = summary.get("source_metrics", {})
     lines = [f"re-simulated {summary['source']} with {summary['preset']} / "
              f"{summary['controller']}: {summary['bag']}",
              f"{'':<22}{'recorded':>12}{'re-simulated':>14}"]
-    for key, title in keys:
+    for key in SUMMARY_METRICS:
+        title = METRIC[key].short_label
         if key in summary:
             old = source.get(key)
             lines.append(f"{title:<22}{(f'{old:.3f}' if old is not None else '-'):>12}"

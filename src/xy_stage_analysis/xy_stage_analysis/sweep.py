@@ -52,11 +52,13 @@ from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES, ContourError
 from xy_stage_analysis.batch import contour_reference, simulate_reference, trace_metrics
 from xy_stage_analysis.files import write_text_atomic
+from xy_stage_analysis.metrics import METRIC
 from xy_stage_analysis.outputs import OutputError, check_new_folder, staged_folder, writing
 from xy_stage_analysis.presets import Preset, PresetError, load_preset
 from xy_stage_sim.parameters import AXIS_PARAMETERS
 from xy_stage_sim.plant import AxisPlant
 
+# the metrics (keys of metrics.METRICS) whose distribution a sweep summarises
 SUMMARY_METRICS = ("ATE_um", "contour_error_um", "max_error_um", "TV_A_per_s", "HF_mA")
 DEFAULT_CHUNK_SCENARIOS = 4      # one task = 4 scenarios x 3 controllers, about 0.5 s of work
 LOCAL_EXECUTORS = ("processes", "threads")
@@ -510,8 +512,8 @@ def plot_sweep(rows: list[dict], path, title: str = "robustness sweep") -> Path:
     figure = Figure(figsize=(11, 8), layout="constrained")
     FigureCanvasAgg(figure)
     (ate, tv), (ecdf, scatter) = figure.subplots(2, 2)
-    for axes, metric, label in ((ate, "ATE_um", "ATE [um]"),
-                                (tv, "TV_A_per_s", "TV of i_q* [A/s]")):
+    for axes, metric, label in ((ate, "ATE_um", METRIC["ATE_um"].short_label),
+                                (tv, "TV_A_per_s", METRIC["TV_A_per_s"].label)):
         axes.boxplot([column[c][metric] for c in controllers], tick_labels=controllers,
                      whis=(5, 95), showfliers=True)
         axes.set_ylabel(label)
@@ -529,14 +531,14 @@ def plot_sweep(rows: list[dict], path, title: str = "robustness sweep") -> Path:
         ecdf.step(values, np.arange(1, values.size + 1) / values.size, where="post", label=c)
         scatter.scatter(column[c]["mass_change"] * 100.0, column[c]["ATE_um"], s=8, alpha=0.6,
                         label=c)
-    ecdf.set_xlabel("mean contour error [um]")
+    ecdf.set_xlabel(f"mean {METRIC['contour_error_um'].short_label}")
     ecdf.set_ylabel("fraction of runs")
     ecdf.set_xscale("log")
     ecdf.axhline(0.95, color="grey", lw=0.8, ls="--")
     ecdf.legend()
     ecdf.grid(True, which="both", alpha=0.3)
     scatter.set_xlabel("mass change [%]")
-    scatter.set_ylabel("ATE [um]")
+    scatter.set_ylabel(METRIC["ATE_um"].short_label)
     scatter.set_yscale("log")
     scatter.legend()
     scatter.grid(True, which="both", alpha=0.3)
