@@ -1,4 +1,5 @@
 """Preset files for tests: the reference preset scaled to short, small contours."""
+from contour_planner.contours import SIZE_PARAMETERS
 from xy_stage_analysis.presets import load_preset
 
 
@@ -10,10 +11,14 @@ def write_short_preset(directory, duration: float = 0.3, ramp: float = 0.1, name
     scale = speed * duration / 10.0
     text = reference.replace("    duration: 10.0 ", f"    duration: {duration} ").replace(
         "    ramp_time: 0.5 ", f"    ramp_time: {ramp} ")
-    for key, size in (("star_side", 0.025), ("circle_radius", 0.025),
-                      ("four_leaf_radius", 0.0075), ("window_side", 0.05),
-                      ("window_corner_radius", 0.01)):
-        text = text.replace(f"    {key}: {size}\n", f"    {key}: {size * scale!r}\n")
+    for size in SIZE_PARAMETERS:     # every contour's sizes (the reference lists its own)
+        line = f"    {size.name}: {size.default}\n"
+        scaled = f"    {size.name}: {size.default * scale!r}\n"
+        if line in text:
+            text = text.replace(line, scaled)
+        else:                        # a size the reference leaves at its default
+            end = text.index("\n", text.index(f"    ramp_time: {ramp} ")) + 1
+            text = text[:end] + scaled + text[end:]
     assert text != reference
     path = directory / f"{name}.yaml"
     path.write_text(text)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from afsmc_controller.controller import CONTROLLER_NAMES
+from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_analysis.batch import (COLUMN, COLUMNS, ClosedLoop, Column, column, columns,
                                      run_batch, run_case, run_contour)
 from xy_stage_analysis.presets import load_preset
@@ -82,7 +83,7 @@ def reference_results():
 
 
 def test_reference_tracks_every_contour(reference_results):
-    assert len(reference_results) == 20               # 4 contours x 5 laws
+    assert len(reference_results) == len(CONTOUR_NAMES) * len(CONTROLLER_NAMES)   # 4 x 5
     for result in reference_results.values():
         m = result.metrics
         assert all(np.isfinite(v) for v in m.values())
