@@ -42,9 +42,9 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None):
 
     from stage_contract import topics
     from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS,
-                                    STATE_QOS)
+                                    STATE_QOS, message_class, topic_qos)
     from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
-    from xy_stage_analysis.bag import recorded_topics, stamp_of_cdr, to_bag_qos, typestore
+    from xy_stage_analysis.bag import bag_qos, stamp_of_cdr, typestore
 
     def stamp(tick: int) -> Time:
         return Time(sec=tick // 1000, nanosec=(tick % 1000) * 1_000_000)
@@ -130,20 +130,18 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None):
     class Recorder(Node):
         def __init__(self):
             super().__init__("recorder", context=context)
-            from xy_stage_bringup.recorder import QOS_OF_TOPIC, message_class
             self.writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
             self.writer.open()
             store = typestore()
-            for topic, type_name in recorded_topics():
-                if topic == topics.DIAGNOSTICS:
+            for entry in topics.TOPICS:
+                if entry.name == topics.DIAGNOSTICS:
                     continue
-                qos = QOS_OF_TOPIC.get(topic, COMMAND_QOS)
-                connection = self.writer.add_connection(topic, type_name, typestore=store,
-                                                        offered_qos_profiles=[to_bag_qos(qos)])
+                connection = self.writer.add_connection(entry.name, entry.type, typestore=store,
+                                                        offered_qos_profiles=[bag_qos(entry.name)])
                 self.create_subscription(
-                    message_class(type_name), topic,
+                    message_class(entry.type), entry.name,
                     lambda data, c=connection: self.writer.write(c, stamp_of_cdr(data), data),
-                    qos, raw=True)
+                    topic_qos(entry.name), raw=True)
 
         def close(self) -> None:
             self.writer.close()
