@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 
-from xy_stage_bringup.replay import cmd_replay
 from xy_stage_bringup.ros_env import domain_id_arg
 
 NAME = "replay"
@@ -38,4 +37,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    # replay imports rclpy: loaded here so that the commands without ROS start without it
+    from xy_stage_bringup.replay import cmd_replay
     return cmd_replay(args)
