@@ -19,7 +19,7 @@ def test_batch_prints_the_table_and_writes_json(tmp_path, capsys):
     assert main(["batch", "--preset", "reference", "--contours", "star,circle",
                  "--controllers", "afsmc,sgn", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "ATE E_M [um]" in text and "TESD E_STD [um]" in text and "circle" in text
+    assert "ATE E_M [µm]" in text and "TESD E_STD [µm]" in text and "circle" in text
     document = json.loads(out.read_text())
     assert document["preset"] == "reference"
     cases = document["cases"]
@@ -460,7 +460,7 @@ def test_a_command_without_ros_never_imports_rclpy(short_preset):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "ATE E_M [um]" in done.stdout
+    assert "ATE E_M [µm]" in done.stdout
 
 
 def test_drive_key_writes_a_private_key_once(tmp_path, capsys):

@@ -157,14 +157,15 @@ def text_table(cases: list[dict], keys=SUMMARY_METRICS, width: int = 12) -> list
     controllers = list(dict.fromkeys(c["controller"] for c in cases))
     by_key = {(c["contour"], c["controller"]): c for c in cases}
     head = "".join(f"{name:>{width}}" for name in controllers)
+    label = max([len(METRIC[key].label) for key in keys] + [len(c) + 2 for c in contours]) + 1
     lines = []
     for key in keys:
-        lines += ["", f"{METRIC[key].label:<22}" + head]
+        lines += ["", f"{METRIC[key].label:<{label}}" + head]
         for contour in contours:
             row = [by_key[(contour, c)][key] for c in controllers]
-            lines.append(f"  {contour:<20}" + "".join(f"{v:>{width}.3f}" for v in row))
+            lines.append(f"  {contour:<{label - 2}}" + "".join(f"{v:>{width}.3f}" for v in row))
         if len(contours) > 1:
             means = [sum(by_key[(k, c)][key] for k in contours) / len(contours)
                      for c in controllers]
-            lines.append(f"  {'average':<20}" + "".join(f"{v:>{width}.3f}" for v in means))
+            lines.append(f"  {'average':<{label - 2}}" + "".join(f"{v:>{width}.3f}" for v in means))
     return lines

@@ -8,6 +8,7 @@ from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_analysis.batch import run_batch
 from xy_stage_analysis.files import write_json_atomic
+from xy_stage_analysis.metrics import text_table
 from xy_stage_analysis.outputs import OutputError, check_new_file, write_failure
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup.cli.arguments import name_list
@@ -63,22 +64,6 @@ def run(args) -> int:
 
 def format_table(preset: str, cases: list[dict], seconds: float | None = None) -> str:
     """The paper-style table (Table 2 layout) with TV, HF and contour error added."""
-    contours = list(dict.fromkeys(c["contour"] for c in cases))
-    controllers = list(dict.fromkeys(c["controller"] for c in cases))
-    by_key = {(c["contour"], c["controller"]): c for c in cases}
-    width = 12
     lines = [f"preset {preset}: {len(cases)} cases"
              + (f" in {seconds:.2f} s" if seconds is not None else "")]
-    header = f"{'':<22}" + "".join(f"{name:>{width}}" for name in controllers)
-    for key, title in (("ATE_um", "ATE E_M [um]"), ("TESD_um", "TESD E_STD [um]"),
-                       ("contour_error_um", "contour error [um]"),
-                       ("TV_A_per_s", "TV of i_q* [A/s]"), ("HF_mA", "HF of i_q* >50 Hz [mA]")):
-        lines += ["", f"{title:<22}" + header[22:]]
-        for contour in contours:
-            row = [by_key[(contour, c)][key] for c in controllers]
-            lines.append(f"  {contour:<20}" + "".join(f"{v:>{width}.3f}" for v in row))
-        if len(contours) > 1:
-            means = [sum(by_key[(k, c)][key] for k in contours) / len(contours)
-                     for c in controllers]
-            lines.append(f"  {'average':<20}" + "".join(f"{v:>{width}.3f}" for v in means))
-    return "\n".join(lines)
+    return "\n".join(lines + text_table(cases))

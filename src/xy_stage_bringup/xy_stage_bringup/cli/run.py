@@ -9,6 +9,7 @@ from urllib.parse import urlsplit
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_analysis.metrics import summary_text
 from xy_stage_analysis.outputs import RUNS_FOLDER, OutputError, check_new_folder, dated_folder
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup import graph
@@ -182,9 +183,7 @@ def format_summary(s: dict) -> str:
     if s.get("disabled_at_tick") is not None and s["outcome"] != "disabled":
         lines.append(f"the stage was switched off at tick {s['disabled_at_tick']}")
     if "ATE_um" in s:
-        lines.append(f"ATE {s['ATE_um']:.3f} um, TESD {s['TESD_um']:.3f} um, "
-                     f"contour error {s['contour_error_um']:.3f} um, "
-                     f"TV {s['TV_A_per_s']:.1f} A/s, HF {s['HF_mA']:.1f} mA over {s['ticks']} ticks")
+        lines.append(summary_text(s) + f" over {s['ticks']} ticks")
     if "rtf" in s:
         lines.append(f"wall {s['wall_time_s']:.2f} s, RTF {s['rtf']:.2f}")
     rt = s.get("realtime")
