@@ -18,11 +18,9 @@ under friction. Disabled, the current is zero too.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -31,45 +29,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
 from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS,
-                                STATE_QOS, declare_schema)
+                                STATE_QOS, declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
-from xy_stage_sim.parameters import AXES, axis_plant, stage_parameter_schema
-from xy_stage_sim.plant import I, V, X, initial_sensor, initial_state, measure, step_two_axes
+from xy_stage_sim import drive
+from xy_stage_sim.parameters import AXES, stage_parameter_schema
 
-OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-
-
-class RealtimeStats:
-    """Tick timing and command latency of a real-time run."""
-
-    def __init__(self):
-        self.ticks = 0
-        self.deadline_misses = 0     # a tick computed more than one period late
-        self.late_commands = 0       # an axis answered tick k after deadline k+1
-        self.missing_commands = 0    # an axis had not answered at all
-        self.latencies_ns: list[int] = []
-        self.started_ns = 0
-        self.finished_ns = 0
-
-    def summary(self, sample_time: float, live: bool = False) -> dict:
-        """``live``: latency percentiles of the last 1000 samples (cheap on the 1 kHz path)."""
-        wall = max(self.finished_ns - self.started_ns, 1) / 1e9
-        lat = np.array(self.latencies_ns[-1000:] if live else self.latencies_ns,
-                       dtype=float) / 1e3
-        answers = max(self.ticks * len(AXES), 1)
-        return {
-            "ticks": self.ticks,
-            "tick_rate_hz": self.ticks / wall if self.ticks else 0.0,
-            "nominal_rate_hz": 1.0 / sample_time,
-            "deadline_misses": self.deadline_misses,
-            "deadline_miss_rate": self.deadline_misses / max(self.ticks, 1),
-            "late_commands": self.late_commands,
-            "missing_commands": self.missing_commands,
-            "late_or_missing_rate": (self.late_commands + self.missing_commands) / answers,
-            "latency_p50_us": float(np.percentile(lat, 50)) if lat.size else None,
-            "latency_p99_us": float(np.percentile(lat, 99)) if lat.size else None,
-            "latency_max_us": float(lat.max()) if lat.size else None,
-        }
+LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
+          "ERROR": DiagnosticStatus.ERROR}
 
 
 class StageNode(Node):
@@ -81,35 +47,26 @@ class StageNode(Node):
         p = self.params
         self.sample_time = p["sample_time"]
         self.sample_ns = topics.seconds_to_ns(self.sample_time)
-        self.substeps = p["substeps"]
         self.mode = p["mode"]
         self.joint_names = list(p["joint_names"])
-        self.plants = {a: axis_plant(p, a) for a in AXES}
-        self.states = {a: initial_state(p[f"{a}.initial_position"]) for a in AXES}
-        # the first call of a compiled function loads it (~0.2 s): now, not at tick 0
-        step_two_axes(self.plants["x"], self.plants["y"], initial_state(0.0), initial_state(0.0),
-                      0.0, 0.0, 0.0, self.sample_time, 1)
-        measure(self.plants["x"], initial_state(0.0), initial_sensor(), 0, self.sample_time)
-        self.sensors = {a: initial_sensor() for a in AXES}
-        self.measured, self.velocity = {}, {}
-        for a in AXES:                          # the reading of tick 0
-            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.sensors[a], 0, self.sample_time)
+        self.axes = drive.SimulatedAxes(p, self.sample_time, p["substeps"])
+        self.axes.warm_up()
+        self.plants, self.states = self.axes.plants, self.axes.states
+        self.measured, self.velocity = self.axes.measured, self.axes.velocity
+        self.travel = [(p[f"{a}.travel_min"], p[f"{a}.travel_max"]) for a in AXES]
+        self.following_limits = [p[f"{a}.following_error_limit"] for a in AXES]
+        self.current_limits = self.axes.current_limits()
+        self.servo = drive.Servo(enabled=p["auto_enable"])
         self.applied = {a: 0.0 for a in AXES}
-        self.tick = 0
-        self.enabled = p["auto_enable"]
-        self.fault: str | None = None
-        self.fault_tick: int | None = None        # the tick of the first fault of the run
-        self.disabled_at_tick: int | None = None  # the tick it was first switched off after on
         self.finished = False
         self.started = False
-        self.pending: dict[str, AxisCommand] = {}
-        self.newest: dict[str, AxisCommand] = {}
-        self.command_wall_ns: dict[str, int] = {}
+        self.pending: dict[str, AxisCommand] = {}     # lockstep: the answers to this tick
+        self.newest: dict[str, AxisCommand] = {}      # realtime: the newest answer per axis
+        self.command_watchdogs = {a: drive.Watchdog(p["command_timeout"]) for a in AXES}
+        self.progress = drive.Watchdog(p["command_timeout"], time.monotonic_ns())  # lockstep
         self.published_wall_ns: dict[int, int] = {}
-        self.setpoints: dict[int, tuple[float, float]] = {}
-        self.last_progress_ns = time.monotonic_ns()
-        self.stats = RealtimeStats()
+        self.setpoints = drive.SetpointBuffer()
+        self.stats = drive.TickStatistics()
         self.lock = threading.Lock()      # callbacks stay safe under a multi-threaded executor
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
 
@@ -129,19 +86,35 @@ class StageNode(Node):
         self.get_logger().info(f"stage ready: mode {self.mode}, Ts {self.sample_time} s, "
                                f"{'enabled' if self.enabled else 'disabled (call enable)'}")
 
+    # ----------------------------------------------------------------- the drive core's state
+    @property
+    def tick(self) -> int:
+        return self.axes.tick
+
+    @property
+    def enabled(self) -> bool:
+        return self.servo.enabled
+
+    @property
+    def fault(self) -> str | None:
+        return self.servo.fault_text
+
+    @property
+    def fault_tick(self) -> int | None:
+        return self.servo.fault_tick
+
+    @property
+    def disabled_at_tick(self) -> int | None:
+        return self.servo.disabled_at_tick
+
     # ----------------------------------------------------------------- inputs
     def on_setpoint(self, msg: ContourSetpoint) -> None:
         with self.lock:
-            self.setpoints[msg.tick - self.origin_tick] = (msg.x, msg.y)
-            if len(self.setpoints) > 20000:
-                for old in sorted(self.setpoints)[:10000]:
-                    del self.setpoints[old]
+            self.setpoints.put(msg.tick - self.origin_tick, msg.x, msg.y)
 
     def on_enable(self, request, response):
         with self.lock:
-            if self.enabled and not request.data and self.disabled_at_tick is None:
-                self.disabled_at_tick = self.tick     # kept: a run can tell it was stopped
-            self.enabled = bool(request.data)
+            self.servo.switch(bool(request.data), self.tick)   # the stage never refuses
             response.success = True
             response.message = "enabled" if self.enabled else "disabled: zero current"
         self.get_logger().info(response.message)
@@ -150,13 +123,13 @@ class StageNode(Node):
 
     def on_reset(self, request, response):
         with self.lock:
-            cause = self.limit_violation()
-            if cause:
+            cause = self.limit_violation()         # a reset is refused while it holds
+            cleared, previous = self.servo.reset(cause)
+            if not cleared:
                 response.success = False
                 response.message = f"cannot reset: {cause}"
             else:
-                previous, self.fault = self.fault, None
-                self.last_progress_ns = time.monotonic_ns()
+                self.progress.feed(time.monotonic_ns())
                 self.newest.clear()
                 response.success = True
                 response.message = f"reset (was: {previous or 'no fault'})"
@@ -164,21 +137,14 @@ class StageNode(Node):
         self.publish_diagnostics()
         return response
 
-    def command_problem(self, axis: str, msg: AxisCommand) -> str | None:
-        if not math.isfinite(msg.current) or not math.isfinite(msg.force):
-            return f"non-finite command on axis {axis}: current {msg.current}, force {msg.force}"
-        limit = self.plants[axis].current_limit
-        if abs(msg.current) > limit * (1 + 1e-9):
-            return f"command out of range on axis {axis}: |{msg.current}| A > {limit} A"
-        return None
-
     def on_command(self, axis: str, msg: AxisCommand) -> None:
         now = time.monotonic_ns()
         with self.lock:
-            problem = self.command_problem(axis, msg)
+            problem = drive.command_fault(axis, msg.current, msg.force,
+                                          self.plants[axis].current_limit)
             if problem:
                 self.set_fault(problem)
-            self.command_wall_ns[axis] = now
+            self.command_watchdogs[axis].feed(now)
             if self.mode == "realtime":
                 msg.tick -= self.origin_tick          # wire ticks are absolute: t_k / Ts
                 sent = self.published_wall_ns.get(msg.tick)
@@ -195,50 +161,28 @@ class StageNode(Node):
             self.advance_lockstep()
 
     # ----------------------------------------------------------------- stepping
-    def currents(self, commands: dict[str, float]) -> dict[str, float]:
-        """Commands as the drive applies them: zero while disabled or in fault, clipped."""
-        if not self.enabled or self.fault:
-            return {a: 0.0 for a in AXES}
-        return {a: max(-self.plants[a].current_limit, min(self.plants[a].current_limit, c))
-                for a, c in commands.items()}
-
     def step_plant(self, commands: dict[str, float]) -> None:
-        """Hold the commands over one sample (same order as the batch engine: x, then y)."""
-        currents = self.currents(commands)
-        self.applied = currents
-        t = self.tick * self.sample_time
-        step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
-                      currents["x"], currents["y"], t, self.sample_time, self.substeps)
-        self.tick += 1
-        for a in AXES:
-            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.sensors[a], self.tick,
-                                                         self.sample_time)
+        """Hold the commands over one sample (same order as the batch engine: x, then y):
+        zero while disabled or in fault, else clipped to the current limit."""
+        active = self.servo.active
+        self.applied = {a: drive.clip(commands[a], limit) if active else 0.0
+                        for a, limit in zip(AXES, self.current_limits)}
+        self.axes.step(self.applied["x"], self.applied["y"])
         cause = self.limit_violation()
         if cause:
             self.set_fault(cause)
 
-    def limit_violation(self) -> str | None:
-        for a in AXES:
-            position = self.states[a][X]
-            low, high = self.params[f"{a}.travel_min"], self.params[f"{a}.travel_max"]
-            if not low <= position <= high:
-                return f"travel limit on axis {a}: {position * 1e3:.3f} mm outside " \
-                       f"[{low * 1e3:g}, {high * 1e3:g}] mm"
-        setpoint = self.setpoints.get(self.tick)
-        if setpoint is not None and self.enabled:
-            for a, ref in zip(AXES, setpoint):
-                limit = self.params[f"{a}.following_error_limit"]
-                error = ref - self.states[a][X]
-                if limit > 0 and abs(error) > limit:
-                    return f"following error on axis {a}: {error * 1e3:.3f} mm > {limit * 1e3:g} mm"
-        return None
+    def limit_violation(self) -> drive.Fault | None:
+        """Travel limit, then (enabled, with a setpoint for this tick) following error."""
+        positions = self.axes.positions()
+        fault = drive.travel_fault(positions, self.travel)
+        if fault is None and self.enabled:
+            fault = drive.following_fault(self.setpoints.get(self.tick), positions,
+                                          self.following_limits)
+        return fault
 
-    def set_fault(self, cause: str) -> None:
-        if self.fault is None:
-            self.fault = cause
-            if self.fault_tick is None:
-                self.fault_tick = self.tick
+    def set_fault(self, cause: drive.Fault) -> None:
+        if self.servo.latch(cause, self.tick):
             self.get_logger().error(f"FAULT at tick {self.tick}: {cause}; zero current until reset")
             self.publish_diagnostics()
 
@@ -252,7 +196,7 @@ class StageNode(Node):
                 self.finish()
                 return
             self.step_plant(commands)
-            self.last_progress_ns = time.monotonic_ns()
+            self.progress.feed(time.monotonic_ns())
         self.publish_state()
 
     def finish(self) -> None:
@@ -265,18 +209,17 @@ class StageNode(Node):
     time_origin_ns = 0     # realtime: wall-clock time of tick 0 (a whole multiple of Ts)
     origin_tick = 0        # time_origin_ns / Ts: the wire tick of local tick 0
 
-    def set_stamp(self, time_msg, tick: int) -> None:
-        """t_k = origin + k Ts into a builtin_interfaces/Time."""
-        time_msg.sec, time_msg.nanosec = divmod(self.time_origin_ns + tick * self.sample_ns,
-                                                1_000_000_000)
+    def stamp_ns(self, tick: int) -> int:
+        """t_k = origin + k Ts [ns]."""
+        return self.time_origin_ns + tick * self.sample_ns
 
     def publish_state(self) -> None:
         tick = self.tick
         if self.mode == "lockstep":
-            self.set_stamp(self.clock_msg.clock, tick)
+            topics.set_stamp(self.clock_msg.clock, self.stamp_ns(tick))
             self.clock_pub.publish(self.clock_msg)
         msg = self.state_msg                   # reused: publish() serialises it at once
-        self.set_stamp(msg.header.stamp, tick)
+        topics.set_stamp(msg.header.stamp, self.stamp_ns(tick))
         msg.position = [float(self.measured[a]) for a in AXES]
         msg.velocity = [float(self.velocity[a]) for a in AXES]
         msg.effort = [self.measured_force(a) for a in AXES]
@@ -291,30 +234,25 @@ class StageNode(Node):
 
     def measured_force(self, axis: str) -> float:
         """Effort of the JointState: Kt i_q of the current the axis actually carries [N]."""
-        plant = self.plants[axis]
-        current = self.states[axis][I] if plant.current_loop else self.applied[axis]
-        return float(plant.force_constant * current)
+        return float(self.plants[axis].force_constant
+                     * self.axes.carried_current(axis, self.applied[axis]))
 
     def diagnostics(self) -> DiagnosticStatus:
-        if self.fault:
-            level, message = ERROR, f"fault: {self.fault}"
-        elif not self.enabled:
-            level, message = WARN, "disabled"
-        elif self.finished:
-            level, message = OK, "finished"
-        else:
-            level, message = OK, "running" if self.started else "enabled, waiting to start"
-        values = {"tick": self.tick, "mode": self.mode, "enabled": self.enabled,
-                  "fault": self.fault or "", "finished": self.finished,
-                  "fault_tick": "" if self.fault_tick is None else self.fault_tick,
-                  "disabled_at_tick": "" if self.disabled_at_tick is None else self.disabled_at_tick}
-        for a in AXES:
-            values[f"{a}.position_m"] = float(self.states[a][X])
-            values[f"{a}.velocity_m_per_s"] = float(self.states[a][V])
+        fault = self.fault or ""
+        level, message = drive.status_line(
+            fault, self.enabled, self.finished,
+            running="running" if self.started else "enabled, waiting to start")
+        values = drive.report_values(self.tick, self.mode, self.servo, self.finished)
+        values["fault_tick"] = "" if self.fault_tick is None else self.fault_tick
+        values["disabled_at_tick"] = "" if self.disabled_at_tick is None else self.disabled_at_tick
+        for a, x, v in zip(AXES, self.axes.positions(), self.axes.velocities()):
+            values[f"{a}.position_m"] = x
+            values[f"{a}.velocity_m_per_s"] = v
         if self.mode == "realtime":
-            values.update({k: v for k, v in self.stats.summary(self.sample_time, live=True).items()
-                           if v is not None})
-        return DiagnosticStatus(level=level, name="xy_stage_sim: stage", message=message,
+            # the whole run once it has finished: the run's summary reads these
+            summary = self.stats.summary(self.sample_time, live=not self.finished)
+            values.update({k: v for k, v in summary.items() if v is not None})
+        return DiagnosticStatus(level=LEVELS[level], name="xy_stage_sim: stage", message=message,
                                 hardware_id="xy_stage_sim",
                                 values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
@@ -325,9 +263,9 @@ class StageNode(Node):
         msg = DiagnosticArray()
         if self.mode == "realtime" and not self.started:
             # no time origin yet: the wall clock, as the stamps after the start will be
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+            topics.set_stamp(msg.header.stamp, time.time_ns())
         else:
-            self.set_stamp(msg.header.stamp, self.tick)
+            topics.set_stamp(msg.header.stamp, self.stamp_ns(self.tick))
         msg.status = [self.diagnostics()]
         self.diag_pub.publish(msg)
 
@@ -347,18 +285,19 @@ class StageNode(Node):
             return
         if self.mode == "lockstep" and not self.finished:
             with self.lock:
-                waited = (now - self.last_progress_ns) / 1e9
-                if waited > self.params["command_timeout"] and self.fault is None:
+                if self.progress.expired(now) and self.fault is None:
                     missing = [a for a in AXES if a not in self.pending]
-                    self.set_fault(f"command timeout: no answer to tick {self.tick} from "
-                                   f"axis {', '.join(missing)} within {waited:.2f} s")
+                    self.set_fault(drive.Fault(
+                        drive.FaultKind.COMMAND_TIMEOUT,
+                        f"command timeout: no answer to tick {self.tick} from axis "
+                        f"{', '.join(missing)} within {self.progress.age_ns(now) / 1e9:.2f} s"))
             if self.fault:
                 self.coast()
 
     def coast(self) -> None:
         """Lockstep with a fault: step with zero current until every axis has stopped."""
         with self.lock:
-            if all(self.states[a][V] == 0.0 for a in AXES) or self.finished:
+            if self.axes.at_rest() or self.finished:
                 return
             for _ in range(10):
                 self.step_plant({a: 0.0 for a in AXES})
@@ -370,7 +309,7 @@ class StageNode(Node):
     def start(self) -> None:
         self.started = True
         self.stats.started_ns = time.monotonic_ns()
-        self.last_progress_ns = self.stats.started_ns
+        self.progress.feed(self.stats.started_ns)
         self.get_logger().info(f"starting at tick {self.tick}")
         if self.mode == "lockstep":
             self.publish_state()
@@ -420,22 +359,18 @@ class StageNode(Node):
         if self.params["max_ticks"]:
             k = min(k, self.params["max_ticks"])
         self.rt_next = k + 1
-        timeout_ns = topics.seconds_to_ns(self.params["command_timeout"])
         with self.lock:
             commands = {}
             for a in AXES:
                 cmd = self.newest.get(a)
-                if cmd is None:
-                    self.stats.missing_commands += 1
-                    commands[a] = 0.0
-                    continue
-                if cmd.tick < self.tick:          # the answer to the last tick is not here
-                    self.stats.late_commands += 1
-                commands[a] = cmd.current
-                age = now - self.command_wall_ns.get(a, now)
-                if age > timeout_ns and self.fault is None:
-                    self.set_fault(f"command timeout on axis {a}: newest command is "
-                                   f"{age / 1e6:.1f} ms old")
+                self.stats.count_answer(None if cmd is None else cmd.tick, self.tick)
+                commands[a] = 0.0 if cmd is None else cmd.current
+                watchdog = self.command_watchdogs[a]
+                if cmd is not None and watchdog.expired(now) and self.fault is None:
+                    self.set_fault(drive.Fault(
+                        drive.FaultKind.COMMAND_TIMEOUT,
+                        f"command timeout on axis {a}: newest command is "
+                        f"{watchdog.age_ns(now) / 1e6:.1f} ms old"))
             while self.tick < k:
                 self.step_plant(commands)
             self.stats.ticks = self.tick
@@ -451,7 +386,6 @@ class StageNode(Node):
 
 
 def main(args=None) -> None:
-    from stage_contract.ros import spin_node
     spin_node(StageNode, args)
 
 
