@@ -2,5 +2,6 @@
 
 ``topics``  topic and service names, joint names, tick arithmetic (no ROS import)
 ``schema``  parameter-schema checks shared by the nodes and the preset loader (no ROS import)
+``runtime`` process set-up for real-time work: the heap freeze (no ROS import)
 ``ros``     QoS profiles and parameter declaration from a schema (imports rclpy)
 """

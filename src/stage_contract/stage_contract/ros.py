@@ -5,6 +5,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from stage_contract.runtime import freeze_heap  # noqa: F401  (re-exported: the nodes' name)
 from stage_contract.schema import check_value
 
 
@@ -85,17 +86,6 @@ def watch_schema(node, schema: dict, on_change) -> None:
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(callback)
-
-
-def freeze_heap() -> None:
-    """Call once before real-time work: every object alive now (modules, nodes, compiled
-    kernels: ~140 000 in a graph process) is moved out of the garbage collector's reach.
-    A full collection over them stops the process for 20-80 ms, two or three times in a
-    10 s run (as many 1 kHz ticks missed); with them frozen it takes ~0.1 ms. Objects made
-    later are collected as usual."""
-    import gc
-    gc.collect()
-    gc.freeze()
 
 
 def spin_and_service(executor, nodes, timeout: float = 0.05) -> None:

@@ -3,20 +3,20 @@
 No ROS in here: this is the stand-in for a real drive on the network, the other end of
 the drive bridge. It speaks ``drive_protocol`` on a UDP socket, ticks on absolute
 deadlines, applies the newest valid command each tick and, like a real drive, disables
-itself when the host goes silent. Start it with ``xystage drive-emulator --port PORT``.
+itself when the host goes silent. The rules (checks, fault latch, watchdog, statistics)
+and the plant are the drive core's (``xy_stage_sim.drive``), as in the simulated stage;
+this module is the network side only. Start it with ``xystage drive-emulator --port PORT``.
 """
 from __future__ import annotations
 
-import gc
 import select
 import socket
 import time
 
-import numpy as np
-
+from stage_contract.runtime import freeze_heap
 from xy_stage_drive import protocol as proto
-from xy_stage_sim.parameters import AXES, axis_plant
-from xy_stage_sim.plant import I, X, initial_sensor, initial_state, measure, step_two_axes
+from xy_stage_sim import drive
+from xy_stage_sim.parameters import AXES
 
 
 class DriveEmulator:
@@ -26,16 +26,14 @@ class DriveEmulator:
         self.values = stage_values
         self.sample_time = stage_values["sample_time"]
         self.period_ns = int(round(self.sample_time * 1e9))
-        self.substeps = stage_values["substeps"]
-        self.plants = {a: axis_plant(stage_values, a) for a in AXES}
-        self.states = {a: initial_state(stage_values[f"{a}.initial_position"]) for a in AXES}
-        self.sensors = {a: initial_sensor() for a in AXES}
-        self.measured, self.velocity = {}, {}
-        for a in AXES:                          # the reading of tick 0
-            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.sensors[a], 0, self.sample_time)
+        self.axes = drive.SimulatedAxes(stage_values, self.sample_time, stage_values["substeps"])
+        self.plants, self.states = self.axes.plants, self.axes.states
+        self.measured, self.velocity = self.axes.measured, self.axes.velocity
+        self.travel = [(stage_values[f"{a}.travel_min"], stage_values[f"{a}.travel_max"])
+                       for a in AXES]
+        self.current_limits = self.axes.current_limits()
         self.drive_id = drive_id
-        self.timeout_ns = int(command_timeout * 1e9)
+        self.command_watchdog = drive.Watchdog(command_timeout, 0)
         self.max_command_age = max_command_age     # ticks: an answer to an older state is late
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
@@ -45,14 +43,11 @@ class DriveEmulator:
         self.address = self.sock.getsockname()
         self.host_address = None
         self.awaiting_hello = True
-        self.enabled = False
-        self.fault = proto.FaultCode.NONE
-        self.fault_detail = ""
+        # a real drive switches itself off on a fault and takes no enable until reset
+        self.servo = drive.Servo(disable_on_fault=True, enable_in_fault=False)
         self.current = [0.0, 0.0]
         self.applied = [0.0, 0.0]
         self.command_sequence = 0
-        self.last_command_ns = 0
-        self.tick = 0
         self.sequence = 0
         self.sent_ns: dict[int, int] = {}
         self.round_trips_us: list[float] = []
@@ -60,24 +55,57 @@ class DriveEmulator:
         self.rejected = 0
         self.late = 0
         self.command_tick: int | None = None   # the state the newest applied command answers
-        self.active_ticks = 0                  # ticks stepped enabled, once answers flow
-        self.stale_ticks = 0                   # ... of them without the answer to the last state
-        self.answering = self.last_timely = False
+        self.answers = drive.AnswerTracker()
         self.events: list[tuple[float, str]] = []     # (drive time [s], what happened)
 
-    # ------------------------------------------------------------------ commands
-    def set_fault(self, code: proto.FaultCode, detail: str) -> None:
-        if self.fault == proto.FaultCode.NONE:
-            self.fault, self.fault_detail = code, detail
-            self.enabled = False
-            self.events.append((self.tick * self.sample_time, f"fault {code.name}: {detail}"))
+    # ------------------------------------------------------------------ the core's state
+    @property
+    def tick(self) -> int:
+        return self.axes.tick
 
-    def travel_violation(self) -> str | None:
-        for a in AXES:
-            x = self.states[a][X]
-            if not self.values[f"{a}.travel_min"] <= x <= self.values[f"{a}.travel_max"]:
-                return f"travel limit on axis {a}: {x * 1e3:.3f} mm"
-        return None
+    @property
+    def enabled(self) -> bool:
+        return self.servo.enabled
+
+    @enabled.setter
+    def enabled(self, on: bool) -> None:
+        self.servo.enabled = on
+
+    @property
+    def fault(self) -> proto.FaultCode:
+        """The wire code of the fault (the drive core's kind of the same name)."""
+        return proto.FaultCode.NONE if self.servo.fault is None \
+            else proto.FaultCode[self.servo.fault.kind.name]
+
+    @property
+    def fault_detail(self) -> str:
+        return self.servo.fault_text or ""
+
+    @property
+    def last_command_ns(self) -> int:
+        return self.command_watchdog.last_ns
+
+    @last_command_ns.setter
+    def last_command_ns(self, now_ns: int) -> None:
+        self.command_watchdog.feed(now_ns)
+
+    @property
+    def timeout_ns(self) -> int:
+        return self.command_watchdog.timeout_ns
+
+    @property
+    def active_ticks(self) -> int:
+        return self.answers.active_ticks
+
+    @property
+    def stale_ticks(self) -> int:
+        return self.answers.stale_ticks
+
+    # ------------------------------------------------------------------ commands
+    def set_fault(self, fault: drive.Fault) -> None:
+        if self.servo.latch(fault, self.tick):
+            self.events.append((self.tick * self.sample_time,
+                                f"fault {fault.kind.name}: {fault.text}"))
 
     def on_datagram(self, data: bytes, sender, now_ns: int) -> None:
         try:
@@ -102,27 +130,28 @@ class DriveEmulator:
             self.rejected += 1                          # late: answers a state long gone
             self.late += 1
             return
-        self.last_command_ns = now_ns
+        self.command_watchdog.feed(now_ns)
         sent = self.sent_ns.pop(cmd.tick, None)
         if sent is not None and cmd.flags & proto.ENABLE:    # answers, not keep-alives
             self.round_trips_us.append((now_ns - sent) / 1e3)
-        if cmd.flags & proto.RESET and self.fault != proto.FaultCode.NONE:
-            if self.travel_violation() is None:
+        if cmd.flags & proto.RESET and self.servo.fault is not None:
+            cleared, _ = self.servo.reset(drive.travel_fault(self.axes.positions(), self.travel))
+            if cleared:
                 self.events.append((self.tick * self.sample_time, "reset"))
-                self.fault, self.fault_detail = proto.FaultCode.NONE, ""
         current = list(cmd.current)
-        limit = [self.plants[a].current_limit for a in AXES]
-        if not proto.finite(current) or any(abs(c) > m * (1 + 1e-9) for c, m in zip(current, limit)):
-            self.set_fault(proto.FaultCode.BAD_COMMAND, f"command {current}")
-            return
+        for axis, value, limit in zip(AXES, current, self.current_limits):
+            problem = drive.command_fault(axis, value, 0.0, limit)
+            if problem:
+                self.set_fault(problem)
+                return
         wants = bool(cmd.flags & proto.ENABLE)
         if self.awaiting_hello:
             if wants:
                 wants = False          # a new session's first word may not be "enable"
             else:
                 self.awaiting_hello = False
-        if wants != self.enabled and self.fault == proto.FaultCode.NONE:
-            self.enabled = wants
+        if wants != self.enabled and self.servo.fault is None:
+            self.servo.switch(wants, self.tick)
             self.events.append((self.tick * self.sample_time, "enabled" if wants else "disabled"))
         self.current = current
         self.command_tick = cmd.tick
@@ -138,42 +167,27 @@ class DriveEmulator:
 
     # ------------------------------------------------------------------ ticks
     def step(self, now_ns: int) -> None:
-        if self.enabled and now_ns - self.last_command_ns > self.timeout_ns:
-            self.set_fault(proto.FaultCode.COMMAND_TIMEOUT,
-                           f"no valid command for {(now_ns - self.last_command_ns) / 1e6:.1f} ms")
-        active = self.enabled and self.fault == proto.FaultCode.NONE
+        if self.enabled and self.command_watchdog.expired(now_ns):
+            self.set_fault(drive.Fault(
+                drive.FaultKind.COMMAND_TIMEOUT,
+                f"no valid command for {self.command_watchdog.age_ns(now_ns) / 1e6:.1f} ms"))
+        active = self.servo.active
         if active:
-            # at deadline k+1 the command should answer state k, else the drive applies an
-            # older one (the answer came late, or never): the drive's own late-or-missing.
-            # Counted once answers flow (two deadlines in a row served in time), not while
-            # the host only keeps the link alive
-            timely = self.command_tick is not None and self.command_tick >= self.tick
-            self.answering = self.answering or (timely and self.last_timely)
-            self.last_timely = timely
-            if self.answering:
-                self.active_ticks += 1
-                self.stale_ticks += not timely
-        self.applied = [c if active else 0.0 for c in self.current]
-        t = self.tick * self.sample_time
-        step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
-                      self.applied[0], self.applied[1], t, self.sample_time, self.substeps)
-        self.tick += 1
-        for a in AXES:
-            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.sensors[a], self.tick,
-                                                         self.sample_time)
-        violation = self.travel_violation()
+            self.answers.count(self.command_tick, self.tick)
+        self.applied = [drive.clip(c, limit) if active else 0.0
+                        for c, limit in zip(self.current, self.current_limits)]
+        self.axes.step(self.applied[0], self.applied[1])
+        violation = drive.travel_fault(self.axes.positions(), self.travel)
         if violation:
-            self.set_fault(proto.FaultCode.TRAVEL_LIMIT, violation)
+            self.set_fault(violation)
 
     def send_state(self) -> None:
         if self.host_address is None:
             return
         self.sequence += 1
         flags = (proto.ENABLED if self.enabled else 0) | \
-            (proto.FAULT if self.fault != proto.FaultCode.NONE else 0)
-        current = [float(self.states[a][I] if self.plants[a].current_loop else self.applied[i])
-                   for i, a in enumerate(AXES)]
+            (proto.FAULT if self.servo.fault is not None else 0)
+        current = [self.axes.carried_current(a, self.applied[i]) for i, a in enumerate(AXES)]
         packet = proto.build_state(
             sequence=self.sequence, tick=self.tick, drive_id=self.drive_id, flags=flags,
             fault=int(self.fault), command_sequence=self.command_sequence,
@@ -191,8 +205,7 @@ class DriveEmulator:
 
     def run(self, duration: float | None = None, stop=lambda: False) -> dict:
         """Tick until ``duration`` seconds have passed or ``stop()`` is true."""
-        gc.collect()
-        gc.freeze()      # the start-up heap out of the collector's reach: no 10-20 ms pauses
+        freeze_heap()      # the start-up heap out of the collector's reach: no 10-20 ms pauses
         origin = time.monotonic_ns() + self.period_ns
         k = 0
         end = None if duration is None else origin + int(duration * 1e9)
@@ -220,14 +233,13 @@ class DriveEmulator:
         return self.statistics()
 
     def statistics(self) -> dict:
-        rtt = np.array(self.round_trips_us)
+        p50, p99, _ = drive.percentiles_us(self.round_trips_us)
         return {"ticks": self.tick, "deadline_misses": self.deadline_misses,
                 "deadline_miss_rate": self.deadline_misses / max(self.tick, 1),
                 "rejected_packets": self.rejected, "late_commands": self.late,
                 "enabled_ticks": self.active_ticks, "stale_ticks": self.stale_ticks,
-                "stale_tick_rate": self.stale_ticks / max(self.active_ticks, 1),
-                "round_trip_p50_us": float(np.percentile(rtt, 50)) if rtt.size else None,
-                "round_trip_p99_us": float(np.percentile(rtt, 99)) if rtt.size else None,
+                "stale_tick_rate": self.answers.stale_rate,
+                "round_trip_p50_us": p50, "round_trip_p99_us": p99,
                 "fault": self.fault.name, "events": self.events[-20:]}
 
     def close(self) -> None:
