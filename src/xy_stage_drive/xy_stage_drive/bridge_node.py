@@ -6,16 +6,19 @@ refuses to start unless ``expected_drive_id`` names the drive it expects, never 
 enable until ``/stage/enable`` is called, checks every state packet (CRC, sequence, drive
 id) and every command (finite, within the current limit), and stops forwarding motion when
 the drive goes silent or the controllers stop: the drive then disables itself.
+
+The rules it shares with the simulated stage (command validity, following error, the fault
+latch and the enable and reset rules, command timeout, tick statistics, the diagnostics
+report) are the drive core's (``xy_stage_sim.drive``); what is here is what only a bridge
+has: the network side and the state timeout.
 """
 from __future__ import annotations
 
-import math
 import select
 import socket
 import threading
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -23,12 +26,15 @@ from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
 from stage_contract.ros import (COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS,
-                                declare_schema)
+                                declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_drive import protocol as proto
+from xy_stage_sim import drive
+from xy_stage_sim.drive import Fault, FaultKind
 from xy_stage_sim.parameters import STAGE_PARAMETERS
 
-OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
+          "ERROR": DiagnosticStatus.ERROR}
 
 BRIDGE_PARAMETERS = {
     **{k: STAGE_PARAMETERS[k] for k in ("sample_time", "joint_names", "max_ticks", "auto_enable",
@@ -51,52 +57,43 @@ BRIDGE_PARAMETERS = {
 }
 
 
-class BridgeStats:
+class BridgeStats(drive.TickStatistics):
+    """The drive core's tick statistics, counted from the enable on, as the bridge sees
+    them: a tick is a state received, an answer a command forwarded (one for both axes),
+    deadline misses are the drive's own; and the network side's counts."""
+
     def __init__(self):
-        self.states = 0
+        super().__init__(answers_per_tick=1)
         self.bad_packets = 0          # CRC or format errors
         self.stale_states = 0         # repeated or older sequence numbers
         self.superseded_states = 0    # read behind a newer one: not published
         self.drive_restarts = 0       # the drive's sequence and tick started again
         self.lost_states = 0          # gaps in the state sequence
         self.commands_sent = 0
-        self.late_commands = 0        # answers to states more than LATE_TICKS old
         self.drive_misses = 0
         self.misses_at_start = None
-        self.latencies_ns: list[int] = []      # state packet in -> its command out (ROS side)
         self.round_trips_us: list[int] = []    # the drive's: state sent -> its answer received
-        self.started_ns = 0
-        self.last_ns = 0
+
+    def deadline_count(self) -> int:
+        return self.drive_misses - (self.misses_at_start or 0)
+
+    def missing_count(self) -> int:
+        return max(self.ticks - self.commands_sent, 0)
+
+    def late_or_missing_count(self) -> int:
+        return self.missing_count()     # a late command is not forwarded: missing too
 
     def summary(self, sample_time: float, live: bool = False) -> dict:
-        """Counted from the enable on: the drive's ticks, misses and round trips. ``live``:
-        percentiles of the last 1000 samples only (cheap enough for the 1 kHz path)."""
-        window = slice(-1000, None) if live else slice(None)
-        rtt = np.array(self.round_trips_us[window], dtype=float)
-        lat = np.array(self.latencies_ns[window], dtype=float) / 1e3
-        rtt_p50, rtt_p99 = np.percentile(rtt, (50, 99)) if rtt.size else (None, None)
-        lat_p50, lat_p99 = np.percentile(lat, (50, 99)) if lat.size else (None, None)
-        wall = max(self.last_ns - self.started_ns, 1) / 1e9
-        misses = self.drive_misses - (self.misses_at_start or 0)
-        return {"ticks": self.states, "tick_rate_hz": self.states / wall if self.states else 0.0,
-                "nominal_rate_hz": 1.0 / sample_time,
-                "deadline_misses": misses,
-                "deadline_miss_rate": misses / max(self.states, 1),
-                "late_commands": self.late_commands,
-                "missing_commands": max(self.states - self.commands_sent, 0),
-                "late_or_missing_rate": max(self.states - self.commands_sent, 0) / max(self.states, 1),
+        """``latency``: state packet in -> its command out (ROS side). ``live``:
+        percentiles of the last LIVE_WINDOW samples only (cheap enough for the 1 kHz path)."""
+        rtt_p50, rtt_p99, _ = drive.percentiles_us(
+            self.round_trips_us[-self.LIVE_WINDOW:] if live else self.round_trips_us)
+        return {**super().summary(sample_time, live),
                 "lost_state_packets": self.lost_states, "bad_packets": self.bad_packets,
                 "stale_packets": self.stale_states,
                 "superseded_states": self.superseded_states,
                 "drive_restarts": self.drive_restarts,
-                "latency_p50_us": _float(lat_p50), "latency_p99_us": _float(lat_p99),
-                "latency_max_us": float(lat.max()) if lat.size else None,
-                "drive_round_trip_p50_us": _float(rtt_p50),
-                "drive_round_trip_p99_us": _float(rtt_p99)}
-
-
-def _float(value):
-    return None if value is None else float(value)
+                "drive_round_trip_p50_us": rtt_p50, "drive_round_trip_p99_us": rtt_p99}
 
 
 class DriveBridgeNode(Node):
@@ -115,8 +112,8 @@ class DriveBridgeNode(Node):
         self.poller = select.poll()
         self.poller.register(self.sock, select.POLLIN)
         self.lock = threading.Lock()
-        self.enabled = p["auto_enable"]
-        self.bridge_fault: str | None = None
+        # the bridge's own faults; the drive's come in its state packets (``fault``)
+        self.servo = drive.Servo(enabled=p["auto_enable"], enable_in_fault=False)
         self.drive: dict = {}
         self.drive_verified = False
         self.sequence = 0
@@ -134,8 +131,8 @@ class DriveBridgeNode(Node):
         self.last_sent_ns = 0
         self.last_currents = (0.0, 0.0)
         self.last_command_tick = 0
-        self.last_command_ns = time.monotonic_ns()
-        self.last_state_ns = time.monotonic_ns()
+        self.command_watchdog = drive.Watchdog(p["command_timeout"], time.monotonic_ns())
+        self.state_watchdog = drive.Watchdog(p["state_timeout"], time.monotonic_ns())
         self.reset_pending = 0
         self.finished = False
         self.stats = BridgeStats()
@@ -147,7 +144,7 @@ class DriveBridgeNode(Node):
         for a in topics.AXES:
             self.create_subscription(AxisCommand, topics.command_topic(a),
                                      lambda m, a=a: self.on_command(a, m), COMMAND_QOS)
-        self.setpoints: dict[int, tuple[float, float]] = {}
+        self.setpoints = drive.SetpointBuffer()      # by wire tick
         self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
@@ -171,12 +168,23 @@ class DriveBridgeNode(Node):
 
     @property
     def tick(self) -> int:
-        return self.stats.states
+        return self.stats.ticks
 
-    def set_fault(self, reason: str) -> None:
-        if self.bridge_fault is None:
-            self.bridge_fault = reason
-            self.get_logger().error(f"FAULT: {reason}; motion stopped until reset")
+    @property
+    def enabled(self) -> bool:
+        return self.servo.enabled
+
+    @enabled.setter
+    def enabled(self, on: bool) -> None:
+        self.servo.enabled = on
+
+    @property
+    def bridge_fault(self) -> str | None:
+        return self.servo.fault_text
+
+    def set_fault(self, fault: Fault) -> None:
+        if self.servo.latch(fault, self.tick):
+            self.get_logger().error(f"FAULT: {fault}; motion stopped until reset")
             self.publish_diagnostics()
 
     # ------------------------------------------------------------------ network side
@@ -284,7 +292,7 @@ class DriveBridgeNode(Node):
                   f"{state.sequence} and its tick from {self.drive_tick} to {state.tick}")
         if self.bridge_fault is not None:
             self.get_logger().warning(f"{reason} (fault already set: {self.bridge_fault})")
-        self.set_fault(reason)
+        self.set_fault(Fault(FaultKind.DRIVE_RESTARTED, reason))
         self.state_sequence = state.sequence - 1
         self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
         self.arrival_ns, self.next_due_ns = None, 0
@@ -309,10 +317,11 @@ class DriveBridgeNode(Node):
             if self.state_sequence and state.sequence > self.state_sequence + 1:
                 self.stats.lost_states += state.sequence - self.state_sequence - 1
             self.state_sequence = state.sequence
-            self.last_state_ns = now
+            self.state_watchdog.feed(now)
             if state.drive_id != self.params["expected_drive_id"]:
-                self.set_fault(f"wrong drive: it reports {state.drive_id!r}, expected "
-                               f"{self.params['expected_drive_id']!r}")
+                self.set_fault(Fault(FaultKind.WRONG_DRIVE,
+                                     f"wrong drive: it reports {state.drive_id!r}, expected "
+                                     f"{self.params['expected_drive_id']!r}"))
                 return None
             self.drive_verified = True
             counting = self.enabled and not self.finished
@@ -338,8 +347,8 @@ class DriveBridgeNode(Node):
             self.next_due_ns = (self.arrival_ns + (state.tick + 1) * self.sample_ns
                                 - int(self.WAKE_EARLY_S * 1e9))
             if counting and self.first_tick is not None:     # since the first command
-                self.stats.states += 1
-                self.stats.last_ns = now
+                self.stats.ticks += 1
+                self.stats.finished_ns = now
         return state
 
     def publish_state(self, state, received_ns: int) -> None:
@@ -357,8 +366,7 @@ class DriveBridgeNode(Node):
                     and state.tick - self.first_tick >= max_ticks:
                 self.finished = just_finished = True
             msg = self.state_msg
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
-                self.origin_ns + state.tick * self.sample_ns, 1_000_000_000)
+            topics.set_stamp(msg.header.stamp, self.origin_ns + state.tick * self.sample_ns)
             msg.position = state.position
             msg.velocity = state.velocity
             force_constant = self.params["force_constant"]
@@ -374,27 +382,22 @@ class DriveBridgeNode(Node):
 
     # ------------------------------------------------------------------ ROS side
     def on_setpoint(self, msg: ContourSetpoint) -> None:
-        self.setpoints[msg.tick] = (msg.x, msg.y)
-        if len(self.setpoints) > 20000:
-            for old in sorted(self.setpoints)[:10000]:
-                del self.setpoints[old]
+        self.setpoints.put(msg.tick, msg.x, msg.y)
 
     def check_following_error(self, wire_tick: int, position) -> None:
-        limit = self.params["following_error_limit"]
-        setpoint = self.setpoints.get(wire_tick)
-        if limit <= 0 or setpoint is None or not self.enabled or self.bridge_fault:
+        if not self.enabled or self.bridge_fault:
             return                       # (in fault already: nothing is forwarded anyway)
-        for axis, ref, x in zip(topics.AXES, setpoint, position):
-            if abs(ref - x) > limit:
-                self.set_fault(f"following error on axis {axis}: {(ref - x) * 1e3:.3f} mm > "
-                               f"{limit * 1e3:g} mm")
-                self.send()
-                return
+        limit = self.params["following_error_limit"]
+        fault = drive.following_fault(self.setpoints.get(wire_tick), position, (limit, limit))
+        if fault:
+            self.set_fault(fault)
+            self.send()
 
     def on_command(self, axis: str, msg: AxisCommand) -> None:
-        if not (math.isfinite(msg.current) and abs(msg.current) <= self.params["current_limit"]):
+        if drive.command_fault(axis, msg.current, msg.force, self.params["current_limit"]):
             with self.lock:
-                self.set_fault(f"invalid command on axis {axis}: {msg.current} A")
+                self.set_fault(Fault(FaultKind.BAD_COMMAND,
+                                     f"invalid command on axis {axis}: {msg.current} A"))
                 self.send()
             return
         with self.lock:
@@ -408,7 +411,7 @@ class DriveBridgeNode(Node):
             if ticks["x"] + self.LATE_TICKS < self.drive_tick:
                 self.stats.late_commands += 1    # answers a state long gone: never forwarded
                 return
-            self.last_command_ns = time.monotonic_ns()
+            self.command_watchdog.feed(time.monotonic_ns())
             self.commands_flowing = self.commands_flowing or self.enabled
             self.last_currents = (self.newest["x"].current, self.newest["y"].current)
             self.last_command_tick = ticks["x"]
@@ -425,14 +428,13 @@ class DriveBridgeNode(Node):
 
     def on_enable(self, request, response):
         with self.lock:
-            if request.data and not self.drive_verified:
+            refused = "refused: the drive has not identified itself yet" \
+                if request.data and not self.drive_verified \
+                else self.servo.switch(bool(request.data), self.tick)
+            if refused:
                 response.success = False
-                response.message = "refused: the drive has not identified itself yet"
-            elif request.data and self.bridge_fault:
-                response.success = False
-                response.message = f"refused: fault ({self.bridge_fault}); reset first"
+                response.message = refused
             else:
-                self.enabled = bool(request.data)
                 self.commands_flowing = False
                 response.success = True
                 response.message = "enabled" if self.enabled else "disabled: zero current"
@@ -442,10 +444,10 @@ class DriveBridgeNode(Node):
     def on_reset(self, request, response):
         with self.lock:
             previous = self.fault
-            self.bridge_fault = None
+            self.servo.reset()           # the drive's own: cleared by the RESET flag sent
             self.commands_flowing = False
             self.reset_pending = 3
-            self.last_command_ns = time.monotonic_ns()
+            self.command_watchdog.feed(time.monotonic_ns())
             self.send()
             response.success = True
             response.message = f"reset sent (was: {previous or 'no fault'})"
@@ -453,17 +455,17 @@ class DriveBridgeNode(Node):
 
     def on_watchdog(self) -> None:
         now = time.monotonic_ns()
-        if now - self.last_state_ns > 100_000_000:
+        if self.state_watchdog.age_ns(now) > 100_000_000:
             self.publish_diagnostics()          # no states to carry them: still report
         with self.lock:
-            silent = (now - self.last_state_ns) / 1e9
-            if self.drive_verified and silent > self.params["state_timeout"]:
-                self.set_fault(f"drive silent for {silent * 1e3:.0f} ms")
-            idle = (now - self.last_command_ns) / 1e9
+            if self.drive_verified and self.state_watchdog.expired(now):
+                self.set_fault(Fault(FaultKind.STATE_TIMEOUT, f"drive silent for "
+                                     f"{self.state_watchdog.age_ns(now) / 1e6:.0f} ms"))
             if self.enabled and self.commands_flowing and not self.finished \
-                    and idle > self.params["command_timeout"]:
+                    and self.command_watchdog.expired(now):
                 # commands that flowed and stopped: the controllers are gone
-                self.set_fault(f"no controller command for {idle * 1e3:.0f} ms")
+                self.set_fault(Fault(FaultKind.COMMAND_TIMEOUT, f"no controller command for "
+                                     f"{self.command_watchdog.age_ns(now) / 1e6:.0f} ms"))
                 self.send()
             elif now - self.last_sent_ns > 10_000_000:
                 # nothing sent for 10 ms: keep the link alive at 100 Hz. Before the
@@ -477,26 +479,22 @@ class DriveBridgeNode(Node):
 
     def publish_diagnostics(self) -> None:
         fault = self.fault
-        if fault:
-            level, message = ERROR, f"fault: {fault}"
-        elif not self.enabled:
-            level, message = WARN, "disabled"
-        else:
-            level, message = OK, "finished" if self.finished else "running"
+        level, message = drive.status_line(fault, self.enabled, self.finished)
         values = {f"drive.{k}": v for k, v in self.drive.items()}
-        values.update({"tick": self.tick, "mode": "realtime", "enabled": self.enabled,
-                       "fault": fault, "finished": self.finished,
-                       "drive_id": self.params["expected_drive_id"],
+        values.update(drive.report_values(self.tick, "realtime", self.servo, self.finished,
+                                          fault=fault))
+        values.update({"drive_id": self.params["expected_drive_id"],
                        "drive_verified": self.drive_verified})
-        values.update({k: v for k, v in self.stats.summary(self.sample_time, live=True).items()
+        # the whole run once it has finished: the run's summary reads these
+        values.update({k: v for k, v in self.stats.summary(self.sample_time,
+                                                           live=not self.finished).items()
                        if v is not None})
         msg = DiagnosticArray()
         if self.origin_ns is not None:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
-                self.origin_ns + self.drive_tick * self.sample_ns, 1_000_000_000)
+            topics.set_stamp(msg.header.stamp, self.origin_ns + self.drive_tick * self.sample_ns)
         else:      # no drive time yet: the wall clock, so a bag's time base stays one
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
-        msg.status = [DiagnosticStatus(level=level, name="xy_stage_sim: drive bridge",
+            topics.set_stamp(msg.header.stamp, time.time_ns())
+        msg.status = [DiagnosticStatus(level=LEVELS[level], name="xy_stage_sim: drive bridge",
                                        message=message, hardware_id="xy_stage_sim",
                                        values=[KeyValue(key=k, value=str(v))
                                                for k, v in values.items()])]
@@ -511,7 +509,6 @@ class DriveBridgeNode(Node):
 
 
 def main(args=None) -> None:
-    from stage_contract.ros import spin_node
     spin_node(DriveBridgeNode, args)
 
 
