@@ -1,6 +1,9 @@
 """The ROS side of the contract: QoS profiles and parameters declared from a schema."""
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -108,10 +111,13 @@ def spin_node(node_class, args=None) -> None:
 
     SIGINT and SIGTERM end the spin; the node's ``stop()`` (if any) runs before it is
     destroyed. Spins with a timeout: this wheel's EventsExecutor burns a core without one.
+    A node that refuses its parameters (``ValueError`` from ``declare_schema`` or the node,
+    a parameter of the wrong type) is one line on stderr and exit status 2, no traceback.
     """
     import signal
 
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
@@ -120,8 +126,13 @@ def spin_node(node_class, args=None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
     node = None
+    refused = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+        except (ValueError, ParameterException) as exc:
+            refused = f"{Path(sys.argv[0]).name}: {exc}"
+            return
         executor = EventsExecutor()
         executor.add_node(node)
         freeze_heap()
@@ -136,3 +147,6 @@ def spin_node(node_class, args=None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        if refused is not None:
+            print(refused, file=sys.stderr)
+            sys.exit(2)
