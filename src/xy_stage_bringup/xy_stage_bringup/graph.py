@@ -19,6 +19,7 @@ last tick (the ``.rrd`` is then skipped, and the summary says so).
 from __future__ import annotations
 
 import copy
+import importlib
 import os
 import shutil
 import signal
@@ -33,15 +34,16 @@ from stage_contract import topics
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.presets import Preset, write_parameter_file
+from xy_stage_bringup.drives import drive_kind
+from xy_stage_sim.drive import DriveReport, parse_report
 
-NODE_MODULES = {   # node name -> (python module, extra ROS args)
-    "/stage": ("xy_stage_sim.stage_node", []),     # or the drive bridge (BRIDGE_MODULE)
+NODE_MODULES = {   # node name -> (python module, extra ROS args); /stage: the DriveKind's
+    "/stage": (None, []),
     "/planner": ("contour_planner.planner_node", []),
     "/x/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/x"]),
     "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
 }
 REALTIME_LEAD_TICKS = 200
-BRIDGE_MODULE = "xy_stage_drive.bridge_node"
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -126,28 +128,12 @@ def resolved_parameters(opts: RunOptions) -> dict:
     nodes["/planner"].update(contour=opts.contour, lead_ticks=lead)
     for axis in topics.AXES:
         nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
-    if opts.drive != "sim":
-        # the bridge takes the stage's place (node /stage): the drive contract, not the plant
-        if opts.mode != "realtime":
-            raise RunError("a networked drive runs on its own clock: use --mode realtime")
-        if not opts.drive_id:
-            raise RunError("a networked drive needs --drive-id: the bridge refuses to command "
-                           "a drive it cannot identify")
-        from xy_stage_drive.protocol import parse_address
-        try:
-            parse_address(opts.drive)
-        except ValueError as exc:
-            raise RunError(f"--drive: {exc}") from exc
-        nodes["/stage"] = {"sample_time": stage["sample_time"],
-                           "joint_names": stage["joint_names"], "max_ticks": stage["max_ticks"],
-                           "auto_enable": False, "diagnostics_period": stage["diagnostics_period"],
-                           "drive_address": opts.drive, "expected_drive_id": opts.drive_id,
-                           "current_limit": min(stage["x.current_limit"], stage["y.current_limit"]),
-                           "following_error_limit": min(stage["x.following_error_limit"],
-                                                        stage["y.following_error_limit"]),
-                           "command_timeout": opts.drive_timeout,
-                           "state_timeout": opts.drive_timeout,
-                           "force_constant": stage["x.force_constant"]}
+    kind = drive_kind(opts.drive)
+    try:
+        kind.check_mode(opts.mode)
+        nodes["/stage"] = kind.parameters(stage, opts)
+    except ValueError as exc:
+        raise RunError(str(exc)) from exc
     return nodes
 
 
@@ -166,10 +152,12 @@ class Graph:
         self.opts = opts
         self.interrupted = interrupted if interrupted is not None else []
         self.children: dict[str, subprocess.Popen] = {}
+        self.drive = drive_kind(opts.drive)
         self.stage = None
         self.planner = None
         self.recorder = None
-        self.stage_status: dict[str, str] = {}
+        # the drive's state: from its /diagnostics, whether it runs in this process or not
+        self.report = DriveReport()
         self.publisher_baseline: dict[str, int] = {}
         self.unknown_since: float | None = None   # a publisher without a node name since
         self.params_file = params_file
@@ -182,10 +170,7 @@ class Graph:
         self.nodes = [self.launcher]
         self.executor.add_node(self.launcher)
         self.spinning = False
-        # A networked drive ticks (and reports its state) before it is enabled: the planner
-        # starts only once the drive is enabled, so the contour never begins on a drive
-        # that is not yet following it. The simulated stage only ticks once enabled.
-        self.deferred = {"/planner"} if opts.drive != "sim" else set()
+        self.deferred = {"/planner"} if self.drive.planner_waits_for_enable else set()
 
     def domain_users(self, window: float) -> list[str]:
         """What of ours the domain already holds (our node names, publishers on our topics),
@@ -233,12 +218,10 @@ class Graph:
             self.start_processes()
         else:
             from afsmc_controller.controller_node import ControllerNode
-            if opts.drive == "sim":
-                from xy_stage_sim.stage_node import StageNode
-                self.stage = StageNode()
-            else:
-                from xy_stage_drive.bridge_node import DriveBridgeNode
-                self.stage = DriveBridgeNode()
+            # the drive's node module, by its description: imported only when it runs here
+            node_class = getattr(importlib.import_module(self.drive.module),
+                                 self.drive.node_class)
+            self.stage = node_class()
             from contour_planner.planner_node import PlannerNode
             new += [self.stage, ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
             # created now (creating a node blocks the spinning thread for a while), spun
@@ -271,8 +254,8 @@ class Graph:
         for name, (module, extra) in NODE_MODULES.items():
             if (only is not None and name != only) or (only is None and name in self.deferred):
                 continue
-            if name == "/stage" and self.opts.drive != "sim":
-                module = BRIDGE_MODULE
+            if name == "/stage":
+                module = self.drive.module
             command = [sys.executable, "-m", "xy_stage_bringup.node_process", str(os.getpid()),
                        module, *self.context_args, *extra]
             self.children[name] = subprocess.Popen(command, env=os.environ.copy())
@@ -280,11 +263,10 @@ class Graph:
     def on_diagnostics(self, msg) -> None:
         for status in msg.status:
             if status.hardware_id == "xy_stage_sim":
-                self.stage_status = {kv.key: kv.value for kv in status.values}
-                self.stage_status["level"] = str(int.from_bytes(status.level, "little")
-                                                 if isinstance(status.level, bytes)
-                                                 else status.level)
-                self.stage_status["message"] = status.message
+                level = int.from_bytes(status.level, "little") \
+                    if isinstance(status.level, bytes) else status.level
+                self.report = parse_report({kv.key: kv.value for kv in status.values},
+                                           level, status.message)
 
     def spin(self, seconds: float = 0.05) -> None:
         from stage_contract.ros import spin_and_service
@@ -294,39 +276,27 @@ class Graph:
         return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()
                 if p.poll() is not None]
 
+    # The drive's state, as its last /diagnostics report says (one process or many)
     @property
     def finished(self) -> bool:
-        if self.stage is not None:
-            return self.stage.finished
-        return self.stage_status.get("finished") == "True"
+        return self.report.finished
 
     @property
     def tick(self) -> int:
-        if self.stage is not None:
-            return self.stage.tick
-        return int(self.stage_status.get("tick", 0))
+        return self.report.tick
 
     @property
     def fault(self) -> str:
-        if self.stage is not None:
-            return self.stage.fault or ""
-        return self.stage_status.get("fault", "")
-
-    def _stage_tick(self, name: str) -> int | None:
-        """A tick the stage keeps (``fault_tick``, ``disabled_at_tick``), None if none."""
-        if self.stage is not None:
-            return getattr(self.stage, name, None)
-        text = self.stage_status.get(name, "")
-        return int(text) if text.isdigit() else None
+        return self.report.fault
 
     @property
     def fault_tick(self) -> int | None:
-        return self._stage_tick("fault_tick")
+        return self.report.fault_tick
 
     @property
     def disabled_at_tick(self) -> int | None:
         """The tick at which the stage was switched off from outside (None: it never was)."""
-        return self._stage_tick("disabled_at_tick")
+        return self.report.disabled_at_tick
 
     def check_interrupted(self) -> None:
         if self.interrupted:
@@ -377,7 +347,7 @@ class Graph:
             if foreign:
                 raise RunError(foreign)
             missing = [t for t, n in self.recorder.publisher_counts().items()
-                       if n == 0 and not (t == topics.CLOCK and self.opts.drive != "sim")
+                       if n == 0 and not (t == topics.CLOCK and not self.drive.owns_clock)
                        and not (t == topics.SETPOINT and "/planner" in self.deferred)]
             if not missing and self.enable_client.service_is_ready():
                 return
@@ -408,9 +378,7 @@ class Graph:
                        + (f": {answer.message}" if answer is not None else ""))
 
     def reports_enabled(self) -> bool:
-        if self.stage is not None:
-            return bool(self.stage.enabled)
-        return self.stage_status.get("enabled") == "True"
+        return self.report.enabled
 
     def shutdown(self) -> None:
         import rclpy
@@ -598,12 +566,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             graph.spin(0.02)
             if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
                 break
-        realtime = graph.stage.stats.summary(opts.preset.sample_time) \
-            if (graph.stage is not None and opts.mode == "realtime") else None
-        if realtime is None and opts.mode == "realtime":
-            realtime = {k: _number(v) for k, v in graph.stage_status.items()
-                        if k.startswith(("ticks", "tick_rate", "deadline", "late", "missing",
-                                         "latency", "lost", "bad_packets", "stale"))}
+        realtime = dict(graph.report.statistics) if opts.mode == "realtime" else None
         if graph.fault and not fault:
             fault = graph.fault
         if fault and fault_tick is None:
@@ -727,13 +690,6 @@ def _write_summary(out: Path, summary: dict, interrupted: list) -> None:
         if summary.get("outcome") == "failed":          # say the first cause first
             text = f"{summary['reason']}; no summary.json either ({text})"
         raise OutputError(text) from exc
-
-
-def _number(text: str):
-    try:
-        return float(text)
-    except ValueError:
-        return text
 
 
 def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
