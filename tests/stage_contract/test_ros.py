@@ -34,3 +34,15 @@ def test_every_topic_has_its_message_class_and_profile():
             message_class(name)
     with pytest.raises(UnknownMessageType, match="no Python module"):
         message_class("no_such_package/msg/Thing")
+
+
+def test_a_node_that_refuses_its_parameters_says_so_in_one_line_and_exits_2():
+    """spin_node: no traceback for a bad parameter (the bridge without expected_drive_id)."""
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, "-m", "xy_stage_drive.bridge_node"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert lines == ["bridge_node.py: refusing to start: expected_drive_id does not name the "
+                     "drive this bridge may command"], done.stderr

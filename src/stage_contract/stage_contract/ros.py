@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import importlib
+import sys
+from pathlib import Path
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from stage_contract import topics
+from stage_contract.runtime import freeze_heap  # noqa: F401  (re-exported: the nodes' name)
 from stage_contract.schema import check_value
 
 
@@ -117,17 +120,6 @@ def watch_schema(node, schema: dict, on_change) -> None:
     node.add_on_set_parameters_callback(callback)
 
 
-def freeze_heap() -> None:
-    """Call once before real-time work: every object alive now (modules, nodes, compiled
-    kernels: ~140 000 in a graph process) is moved out of the garbage collector's reach.
-    A full collection over them stops the process for 20-80 ms, two or three times in a
-    10 s run (as many 1 kHz ticks missed); with them frozen it takes ~0.1 ms. Objects made
-    later are collected as usual."""
-    import gc
-    gc.collect()
-    gc.freeze()
-
-
 def spin_and_service(executor, nodes, timeout: float = 0.05) -> None:
     """One executor turn, then the real-time service of the nodes that have one.
 
@@ -148,10 +140,13 @@ def spin_node(node_class, args=None) -> None:
 
     SIGINT and SIGTERM end the spin; the node's ``stop()`` (if any) runs before it is
     destroyed. Spins with a timeout: this wheel's EventsExecutor burns a core without one.
+    A node that refuses its parameters (``ValueError`` from ``declare_schema`` or the node,
+    a parameter of the wrong type) is one line on stderr and exit status 2, no traceback.
     """
     import signal
 
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
@@ -160,8 +155,13 @@ def spin_node(node_class, args=None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
     node = None
+    refused = None
     try:
-        node = node_class()
+        try:
+            node = node_class()
+        except (ValueError, ParameterException) as exc:
+            refused = f"{Path(sys.argv[0]).name}: {exc}"
+            return
         executor = EventsExecutor()
         executor.add_node(node)
         freeze_heap()
@@ -176,3 +176,6 @@ def spin_node(node_class, args=None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        if refused is not None:
+            print(refused, file=sys.stderr)
+            sys.exit(2)
