@@ -108,7 +108,7 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
     reference = lockstep["ATE_um"]
     print(f"\nATE lockstep {reference:.1f} µm, real-time stage {sim['ATE_um']:.1f} µm, "
           f"bridge + emulator "
-          f"{bridge['ATE_um']:.1f} um; bridge latency p50 {rt['latency_p50_us']:.0f} us, "
+          f"{bridge['ATE_um']:.1f} µm; bridge latency p50 {rt['latency_p50_us']:.0f} us, "
           f"drive round trip p50 {rt['drive_round_trip_p50_us']:.0f} us, late or missing "
           f"{100 * rt['late_or_missing_rate']:.2f} %")
     if not sim["fault"]:
