@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>python3-numpy</exec_depend>
+  <!-- ruckig (the approach's jerk-limited profile): the PyPI wheel, pinned in requirements.txt -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>stage_interfaces</exec_depend>
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 CONTOUR_NAMES = ("star", "circle", "four_leaf", "window")
+# the name the setpoints of the approach move carry (ContourSetpoint.contour): not a contour
+APPROACH_CONTOUR = "approach"
 
 
 class ContourError(ValueError):

@@ -1,6 +1,7 @@
 """Parameters of the planner node (``/planner`` in ``config/*.yaml``)."""
 from __future__ import annotations
 
+from contour_planner.approach import ApproachLimits, Travel
 from contour_planner.contours import CONTOUR_NAMES, Contour, make_contour
 
 PLANNER_PARAMETERS = {
@@ -24,6 +25,27 @@ PLANNER_PARAMETERS = {
     "lead_ticks": dict(default=0, range=(0, 10**9),
                        description="the contour starts this many ticks after the first stage "
                                    "tick the planner sees"),
+    # the approach (contour_planner.approach): from the measured position to the start
+    "approach": dict(default=True,
+                     description="before the contour, move from the measured position to its "
+                                 "start (jerk-limited); false: the contour starts at once"),
+    "approach_speed": dict(default=0.02, range=(1e-6, 1.0),
+                           description="speed limit of the approach, per axis [m/s]"),
+    "approach_acceleration": dict(default=0.2, range=(1e-6, 100.0),
+                                  description="acceleration limit of the approach, per axis "
+                                              "[m/s^2]"),
+    "approach_jerk": dict(default=5.0, range=(1e-6, 1e5),
+                          description="jerk limit of the approach, per axis [m/s^3]"),
+    "approach_tolerance": dict(default=1e-5, range=(0.0, 1e-2),
+                               description="a measured start this close to the contour's start "
+                                           "(each axis) needs no approach [m]"),
+    "joint_names": dict(default=("x", "y"), length=2,
+                        description="JointState names of the x and y axes (the stage's)"),
+    "travel_min": dict(default=(-0.13, -0.175), length=2,
+                       description="lower travel limits (x, y) the approach must stay in: the "
+                                   "stage's travel_min [m]"),
+    "travel_max": dict(default=(0.13, 0.175), length=2,
+                       description="upper travel limits (x, y): the stage's travel_max [m]"),
 }
 
 
@@ -35,3 +57,14 @@ def planner_contour(values: dict, name: str | None = None) -> Contour:
         four_leaf_radius=values["four_leaf_radius"], window_side=values["window_side"],
         window_corner_radius=values["window_corner_radius"],
         offset=(values["offset_x"], values["offset_y"]))
+
+
+def planner_approach_limits(values: dict) -> ApproachLimits:
+    """The approach's per-axis limits from validated planner parameters."""
+    return ApproachLimits(values["approach_speed"], values["approach_acceleration"],
+                          values["approach_jerk"])
+
+
+def planner_travel(values: dict) -> Travel:
+    """The travel the approach must stay in, from validated planner parameters."""
+    return Travel(tuple(values["travel_min"]), tuple(values["travel_max"]))

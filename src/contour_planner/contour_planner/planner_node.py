@@ -2,10 +2,18 @@
 
 On every ``/joint_states`` of tick k it publishes the setpoints up to tick k + ``window``
 (position, velocity and acceleration of both axes, from ``contour_planner.contours``), so a
-controller never waits on it. The contour starts at the first tick it sees plus
-``lead_ticks``; its final sample (tick start + T/Ts) has ``last = true``. The
+controller never waits on it. The first tick it sees (plus ``lead_ticks``) starts the
+run. If the measured position of that tick is more than ``approach_tolerance`` from the
+contour's start (and ``approach`` is on), an approach move comes first
+(``contour_planner.approach``: jerk-limited, at rest on the start), its setpoints marked
+``contour = "approach"``; the contour follows on the tick the approach reaches its start.
+The contour's final sample (its start + T/Ts) has ``last = true``. The
 ``/planner/start_contour`` service queues another contour, which starts where the current
 one ends (translated so that its start point is the current end point).
+
+A contour start outside the travel (``travel_min``, ``travel_max``) is refused when the
+node starts; a measured position from which no approach can be made (outside the travel,
+no such joints) is logged and nothing is streamed: nothing moves.
 """
 from __future__ import annotations
 
@@ -13,8 +21,11 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from contour_planner.contours import ContourError
-from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
+from contour_planner.approach import (ApproachError, approach_needed, measured_xy,
+                                      plan_approach)
+from contour_planner.contours import APPROACH_CONTOUR, ContourError
+from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
+                                        planner_contour, planner_travel)
 from stage_contract import topics
 from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema
 from stage_contract.schema import check_value
@@ -23,25 +34,28 @@ from stage_interfaces.srv import StartContour
 
 
 class Segment:
-    """One contour scheduled from ``start_tick`` on."""
+    """Setpoints ``table`` (rows of x, y, vx, vy, ax, ay) streamed from ``start_tick`` on,
+    under the name ``name``; ``end_point`` is where it leaves the stage."""
 
-    def __init__(self, contour, start_tick: int, sample_time: float, shift=(0.0, 0.0)):
-        self.contour = contour
+    def __init__(self, name: str, table: np.ndarray, start_tick: int, end_point):
+        self.name = name
+        self.table = table
         self.start_tick = start_tick
-        self.sample_time = sample_time
-        self.shift = np.asarray(shift, dtype=float)
-        self.samples = int(round(contour.duration / sample_time))
-        self.end_tick = start_tick + self.samples
+        self.end_tick = start_tick + len(table) - 1
+        self.end_point = np.asarray(end_point, dtype=float)
+
+    @classmethod
+    def of_contour(cls, contour, start_tick: int, sample_time: float, shift=(0.0, 0.0)):
+        """One contour scheduled from ``start_tick`` on, shifted by ``shift``."""
+        shift = np.asarray(shift, dtype=float)
+        samples = int(round(contour.duration / sample_time))
         # the whole reference at once (vectorised), the same samples the batch engine uses
-        self.table = contour.sample(np.arange(self.samples + 1) * sample_time)
-        self.table[:, 0:2] += self.shift
+        table = contour.sample(np.arange(samples + 1) * sample_time)
+        table[:, 0:2] += shift
+        return cls(contour.name, table, start_tick, contour.end + shift)
 
     def reference(self, tick: int) -> np.ndarray:
         return self.table[tick - self.start_tick]
-
-    @property
-    def end_point(self) -> np.ndarray:
-        return self.contour.end + self.shift
 
 
 class PlannerNode(Node):
@@ -51,10 +65,17 @@ class PlannerNode(Node):
         self.sample_time = self.values["sample_time"]
         self.sample_ns = topics.seconds_to_ns(self.sample_time)
         self.contour = planner_contour(self.values)
+        self.travel = planner_travel(self.values)
+        self.limits = planner_approach_limits(self.values)
+        problem = self.travel.problem(self.contour.start, f"the {self.contour.name}'s start")
+        if problem:                        # refused before anything moves
+            raise ApproachError(f"{self.get_fully_qualified_name()}: {problem}")
         self.segments: list[Segment] = []
+        self.active = 0                     # the segment being streamed
         self.queued: list = []
         self.next_tick: int | None = None   # the next tick to publish
         self.time_origin_ns = 0
+        self.refused = ""                   # why no setpoints are streamed ('' if they are)
         self.pub = self.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
         self.msg = ContourSetpoint()     # reused: publish() serialises it at once
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
@@ -84,34 +105,66 @@ class PlannerNode(Node):
         response.message = f"queued {name} ({contour.duration} s)"
         return response
 
+    def schedule(self, msg: JointState, start: int) -> None:
+        """The segments of the run from tick ``start``: the approach from the measured
+        position of ``msg`` (if one is needed), then the contour."""
+        approach = np.zeros((0, 6))
+        if self.values["approach"]:
+            position, velocity = measured_xy(msg.name, msg.position, msg.velocity,
+                                             self.values["joint_names"])
+            if approach_needed(position, self.contour.start, self.values["approach_tolerance"]):
+                velocity = np.nan_to_num(velocity)     # a drive that reports none: at rest
+                approach = plan_approach(position, velocity, self.contour.start, self.limits,
+                                         self.sample_time, self.travel)
+                self.get_logger().info(
+                    f"approach from ({position[0] * 1e3:.3f}, {position[1] * 1e3:.3f}) mm to "
+                    f"the {self.contour.name}'s start in {len(approach) - 1} ticks")
+        if len(approach):
+            # its last row is the contour's first (the start, at rest): stream it once
+            self.segments.append(Segment(APPROACH_CONTOUR, approach[:-1], start,
+                                         self.contour.start))
+            start += len(approach) - 1
+        self.segments.append(Segment.of_contour(self.contour, start, self.sample_time))
+
     def on_state(self, msg: JointState) -> None:
+        if self.refused:
+            return
         stamp_ns = topics.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
         tick = topics.tick_of(stamp_ns, self.sample_ns)
         if not self.segments:
             start = tick + self.values["lead_ticks"]
-            self.segments.append(Segment(self.contour, start, self.sample_time))
+            try:
+                self.schedule(msg, start)
+            except ApproachError as exc:
+                self.refused = str(exc)
+                self.get_logger().error(f"no setpoints: {exc}")
+                return
             self.time_origin_ns = stamp_ns - tick * self.sample_ns
             self.next_tick = start
         self.publish_until(tick + self.values["window"])
 
     def publish_until(self, horizon: int) -> None:
         while self.next_tick <= horizon:
-            segment = self.segments[-1]
+            segment = self.segments[self.active]
             if self.next_tick > segment.end_tick:
+                if self.active + 1 < len(self.segments):
+                    self.active += 1
+                    continue
                 if not self.queued:
                     return
                 contour = self.queued.pop(0)
                 shift = segment.end_point - contour.start
-                self.segments.append(Segment(contour, segment.end_tick + 1, self.sample_time,
-                                             shift))
+                self.segments.append(Segment.of_contour(contour, segment.end_tick + 1,
+                                                        self.sample_time, shift))
                 continue
             last_tick = min(horizon, segment.end_tick)
+            final = self.active + 1 == len(self.segments) and not self.queued
             msg = self.msg
-            msg.contour = segment.contour.name
+            msg.contour = segment.name
             for tick in range(self.next_tick, last_tick + 1):
                 x, y, vx, vy, ax, ay = segment.reference(tick).tolist()
                 msg.tick, msg.x, msg.y, msg.vx, msg.vy, msg.ax, msg.ay = tick, x, y, vx, vy, ax, ay
-                msg.last = tick == segment.end_tick and not self.queued
+                msg.last = final and tick == segment.end_tick
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
                     self.time_origin_ns + tick * self.sample_ns, 1_000_000_000)
                 self.pub.publish(msg)

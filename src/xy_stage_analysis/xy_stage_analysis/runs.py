@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contour_planner.contours import APPROACH_CONTOUR
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, deserializer
 from xy_stage_analysis.batch import COLUMN, COLUMNS, CaseResult, trace_metrics
@@ -126,12 +127,13 @@ def trace_from_bag(reader: BagReader, sample_time: float,
             states[topics.tick_of(_stamp_ns(msg.header), ts_ns)] = msg
         elif topic == topics.SETPOINT:
             setpoints[int(msg.tick)] = msg
-            contour = contour or msg.contour
         elif topic in optional:
             internals[topic.split("/")[1]][int(msg.tick)] = msg
             controller = controller or msg.controller
         else:
             commands[topic.split("/")[1]][int(msg.tick)] = msg.current
+    setpoints = contour_setpoints(setpoints)
+    contour = next((s.contour for _, s in sorted(setpoints.items()) if s.contour), "")
     ticks = [k for k in sorted(states) if k in setpoints]
     if reader.truncated:
         ticks = ticks_before_the_cut(ticks, commands)
@@ -177,6 +179,13 @@ def trace_from_bag(reader: BagReader, sample_time: float,
     return BagTrace(trace, kept, contour, controller, sample_time,
                     missing_ticks=int(span - len(ticks)), largest_gap=int(gaps.max()),
                     non_finite_ticks=len(ticks) - len(kept), non_finite=non_finite)
+
+
+def contour_setpoints(setpoints: dict) -> dict:
+    """The setpoints (by tick) of the contour: those of the planner's approach move
+    (``contour == "approach"``, streamed before the contour from wherever the stage was)
+    are left out, so the trace, its t = 0 and every metric cover the contour only."""
+    return {k: s for k, s in setpoints.items() if s.contour != APPROACH_CONTOUR}
 
 
 # the recorded signals every metric is made of, and where a bag has them
