@@ -69,7 +69,9 @@ class PlannerNode(Node):
         self.limits = planner_approach_limits(self.values)
         problem = self.travel.problem(self.contour.start, f"the {self.contour.name}'s start")
         if problem:                        # refused before anything moves
-            raise ApproachError(f"{self.get_fully_qualified_name()}: {problem}")
+            name = self.get_fully_qualified_name()
+            self.destroy_node()
+            raise ApproachError(f"{name}: {problem}")
         self.segments: list[Segment] = []
         self.active = 0                     # the segment being streamed
         self.queued: list = []

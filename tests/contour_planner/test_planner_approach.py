@@ -1,0 +1,121 @@
+"""The planner node's approach: from the measured position of its first state, in its own
+ROS context (a test publisher stands in for the stage)."""
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+
+from contour_planner.approach import ApproachError, plan_approach
+from contour_planner.contours import APPROACH_CONTOUR
+from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
+                                        planner_contour, planner_travel)
+from contour_planner.planner_node import PlannerNode
+from stage_contract import topics
+from stage_contract.ros import SETPOINT_QOS, STATE_QOS
+from stage_contract.schema import defaults
+from stage_interfaces.msg import ContourSetpoint
+
+from support.ros_harness import Harness
+
+SHORT = {"duration": 0.3, "ramp_time": 0.1, "star_side": 0.00075, "circle_radius": 0.00075}
+TS_NS = 1_000_000
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def stream(h: Harness, overrides: dict, position, velocity=(0.0, 0.0), names=("x", "y")):
+    """Start a planner, send it states from ``position`` (tick 0, then every 200 ticks) and
+    return every setpoint it streamed, by tick (until the last, or nothing for 1 s)."""
+    planner = h.add(PlannerNode, overrides)
+    stage = h.node("fake_stage")
+    pub = stage.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    got: dict[int, ContourSetpoint] = {}
+    stage.create_subscription(ContourSetpoint, topics.SETPOINT,
+                              lambda m: got.__setitem__(int(m.tick), m), SETPOINT_QOS)
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0
+                        and planner.pub.get_subscription_count() > 0)
+    tick = 0
+    while True:
+        msg = JointState(name=list(names), position=list(position), velocity=list(velocity))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(tick * TS_NS, 1_000_000_000)
+        pub.publish(msg)
+        done = h.spin_until(lambda: any(m.last for m in got.values())
+                            or (tick + 200) in got, timeout=1.0)
+        if not done or any(m.last for m in got.values()):
+            return planner, got
+        tick += 200
+
+
+def plan(overrides: dict, position):
+    values = {**defaults(PLANNER_PARAMETERS), **overrides}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    contour = planner_contour(values)
+    rows = plan_approach(position, (0.0, 0.0), contour.start, planner_approach_limits(values),
+                         values["sample_time"], planner_travel(values))
+    return contour, rows
+
+
+def test_at_the_contour_start_no_approach_and_the_setpoints_of_today(harness):
+    contour, _ = plan(SHORT, (0.0, 0.0))
+    _, got = stream(harness, SHORT, (0.0, 0.0))
+    assert sorted(got) == list(range(301))
+    assert {m.contour for m in got.values()} == {"star"}
+    table = contour.sample(np.arange(301) * 1e-3)
+    recorded = np.array([[got[k].x, got[k].y, got[k].vx, got[k].vy, got[k].ax, got[k].ay]
+                         for k in range(301)])
+    np.testing.assert_array_equal(recorded, table)           # bit for bit the contour
+    assert got[300].last and not any(got[k].last for k in range(300))
+
+
+def test_within_the_tolerance_no_approach(harness):
+    _, got = stream(harness, SHORT, (3e-6, -3e-6))            # 3 um < 10 um
+    assert {m.contour for m in got.values()} == {"star"} and sorted(got)[0] == 0
+
+
+def test_off_the_start_the_approach_comes_first(harness):
+    position = (0.01, 0.02)
+    contour, rows = plan(SHORT, position)
+    _, got = stream(harness, SHORT, position)
+    n = len(rows) - 1
+    assert sorted(got) == list(range(n + 301))
+    assert [got[k].contour for k in range(n)] == [APPROACH_CONTOUR] * n
+    assert {got[k].contour for k in range(n, n + 301)} == {"star"}
+    streamed = np.array([[got[k].x, got[k].y, got[k].vx, got[k].vy, got[k].ax, got[k].ay]
+                         for k in range(n + 1)])
+    np.testing.assert_array_equal(streamed, rows)   # the plan, its last row the contour's first
+    assert (got[0].x, got[0].y) == position
+    assert got[n + 300].last and not any(got[k].last for k in range(n + 300))
+
+
+def test_approach_off_starts_the_contour_at_once(harness):
+    _, got = stream(harness, {**SHORT, "approach": False}, (0.01, 0.02))
+    assert {m.contour for m in got.values()} == {"star"} and sorted(got)[0] == 0
+
+
+def test_joints_are_found_by_name(harness):
+    position = (0.01, 0.02)
+    _, rows = plan(SHORT, position)
+    _, got = stream(harness, {**SHORT, "joint_names": ["stage_x", "stage_y"]},
+                    position[::-1], names=("stage_y", "stage_x"))
+    assert (got[0].x, got[0].y) == position and len(
+        [m for m in got.values() if m.contour == APPROACH_CONTOUR]) == len(rows) - 1
+
+
+def test_a_stage_outside_the_travel_gets_no_setpoint(harness):
+    planner, got = stream(harness, SHORT, (0.14, 0.0))
+    assert got == {}
+    assert "stage's position x = 140.000 mm is outside the travel" in planner.refused
+
+
+def test_a_contour_start_outside_the_travel_is_refused_when_the_planner_starts(harness):
+    with pytest.raises(ApproachError, match=r"star's start x = 200.000 mm is outside the "
+                                            r"travel of axis x \(-130 .. 130 mm\)"):
+        harness.add(PlannerNode, {**SHORT, "offset_x": 0.2})
+    with pytest.raises(ApproachError, match="circle's start y = -10.000 mm is outside"):
+        harness.add(PlannerNode, {**SHORT, "contour": "circle",
+                                  "travel_min": [-0.13, 0.0], "travel_max": [0.13, 0.1],
+                                  "offset_y": -0.01})
