@@ -119,15 +119,17 @@ def test_limits_must_be_positive(bad):
         ApproachLimits(0.02, 0.2, bad)
 
 
-def test_measured_xy_by_joint_name():
-    position, velocity = measured_xy(["y", "x"], [0.2, 0.1], [2.0, 1.0], ("x", "y"))
+def test_measured_xy_by_joint_name_else_in_the_contract_order():
+    position, velocity = measured_xy(["y", "x"], [0.2, 0.1], [2.0, 1.0])
     np.testing.assert_array_equal(position, [0.1, 0.2])
     np.testing.assert_array_equal(velocity, [1.0, 2.0])
-    position, velocity = measured_xy([], [0.1, 0.2], [], ("x", "y"))
+    position, velocity = measured_xy([], [0.1, 0.2], [])
     np.testing.assert_array_equal(position, [0.1, 0.2])
     assert np.isnan(velocity).all()
-    with pytest.raises(ApproachError, match="cannot find the joints"):
-        measured_xy(["a", "b"], [0.1, 0.2], [0.0, 0.0], ("x", "y"))
+    position, _ = measured_xy(["stage_x", "stage_y"], [0.1, 0.2], [0.0, 0.0])
+    np.testing.assert_array_equal(position, [0.1, 0.2])
+    with pytest.raises(ApproachError, match="no x and y to start from"):
+        measured_xy(["x"], [0.1], [0.0])
 
 
 def test_planner_defaults_approach_every_reference_contour_start_within_the_stage_limits():

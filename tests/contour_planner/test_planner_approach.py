@@ -99,8 +99,7 @@ def test_approach_off_starts_the_contour_at_once(harness):
 def test_joints_are_found_by_name(harness):
     position = (0.01, 0.02)
     _, rows = plan(SHORT, position)
-    _, got = stream(harness, {**SHORT, "joint_names": ["stage_x", "stage_y"]},
-                    position[::-1], names=("stage_y", "stage_x"))
+    _, got = stream(harness, SHORT, position[::-1], names=("y", "x"))
     assert (got[0].x, got[0].y) == position and len(
         [m for m in got.values() if m.contour == APPROACH_CONTOUR]) == len(rows) - 1
 

@@ -147,19 +147,16 @@ def approach_needed(start_xy, target_xy, tolerance: float) -> bool:
     return bool(np.max(offset) > tolerance)
 
 
-def measured_xy(names, position, velocity, joint_names) -> tuple[np.ndarray, np.ndarray]:
-    """Position and velocity (x, y) from a JointState's fields, by joint name (the first
-    two joints when the state names none). NaN velocity where it is not given."""
+def measured_xy(names, position, velocity) -> tuple[np.ndarray, np.ndarray]:
+    """Position and velocity (x, y) from a JointState's fields: the joints named ``x`` and
+    ``y`` when it has both, else its first two, in the drive contract's order (x, then y,
+    whatever ``joint_names`` calls them: docs/drive_contract.md). NaN velocity where the
+    state gives none."""
     names = list(names)
-    if all(j in names for j in joint_names):
-        i, j = (names.index(n) for n in joint_names)
-    elif not names and len(position) >= AXIS_COUNT:
-        i, j = 0, 1
-    else:
-        raise ApproachError(f"JointState names {names}: cannot find the joints "
-                            f"{list(joint_names)}")
+    i, j = (names.index("x"), names.index("y")) if {"x", "y"} <= set(names) else (0, 1)
     if max(i, j) >= len(position):
-        raise ApproachError(f"JointState has {len(position)} position(s) for names {names}")
+        raise ApproachError(f"a JointState with {len(position)} position(s) (names {names}): "
+                            "no x and y to start from")
     pos = np.array([position[i], position[j]], dtype=float)
     vel = np.array([velocity[i] if i < len(velocity) else math.nan,
                     velocity[j] if j < len(velocity) else math.nan], dtype=float)

@@ -39,8 +39,6 @@ PLANNER_PARAMETERS = {
     "approach_tolerance": dict(default=1e-5, range=(0.0, 1e-2),
                                description="a measured start this close to the contour's start "
                                            "(each axis) needs no approach [m]"),
-    "joint_names": dict(default=("x", "y"), length=2,
-                        description="JointState names of the x and y axes (the stage's)"),
     "travel_min": dict(default=(-0.13, -0.175), length=2,
                        description="lower travel limits (x, y) the approach must stay in: the "
                                    "stage's travel_min [m]"),

@@ -112,8 +112,7 @@ class PlannerNode(Node):
         position of ``msg`` (if one is needed), then the contour."""
         approach = np.zeros((0, 6))
         if self.values["approach"]:
-            position, velocity = measured_xy(msg.name, msg.position, msg.velocity,
-                                             self.values["joint_names"])
+            position, velocity = measured_xy(msg.name, msg.position, msg.velocity)
             if approach_needed(position, self.contour.start, self.values["approach_tolerance"]):
                 velocity = np.nan_to_num(velocity)     # a drive that reports none: at rest
                 approach = plan_approach(position, velocity, self.contour.start, self.limits,
