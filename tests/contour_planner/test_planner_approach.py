@@ -116,5 +116,5 @@ def test_a_contour_start_outside_the_travel_is_refused_when_the_planner_starts(h
         harness.add(PlannerNode, {**SHORT, "offset_x": 0.2})
     with pytest.raises(ApproachError, match="circle's start y = -10.000 mm is outside"):
         harness.add(PlannerNode, {**SHORT, "contour": "circle",
-                                  "travel_min": [-0.13, 0.0], "travel_max": [0.13, 0.1],
+                                  "y.travel_min": 0.0, "y.travel_max": 0.1,
                                   "offset_y": -0.01})

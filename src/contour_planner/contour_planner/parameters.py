@@ -39,11 +39,13 @@ PLANNER_PARAMETERS = {
     "approach_tolerance": dict(default=1e-5, range=(0.0, 1e-2),
                                description="a measured start this close to the contour's start "
                                            "(each axis) needs no approach [m]"),
-    "travel_min": dict(default=(-0.13, -0.175), length=2,
-                       description="lower travel limits (x, y) the approach must stay in: the "
-                                   "stage's travel_min [m]"),
-    "travel_max": dict(default=(0.13, 0.175), length=2,
-                       description="upper travel limits (x, y): the stage's travel_max [m]"),
+    # the stage's travel, under the stage's names (x.travel_min, ...: one /** entry, or a
+    # copy of /stage's, sets both); the approach must stay inside it
+    **{f"{axis}.{bound}": dict(default=value, range=(-10.0, 10.0),
+                               description=f"{bound.replace('_', ' ')} of axis {axis} the "
+                                           f"approach must stay in: the stage's {axis}.{bound} [m]")
+       for axis, travel in (("x", 0.13), ("y", 0.175))
+       for bound, value in (("travel_min", -travel), ("travel_max", travel))},
 }
 
 
@@ -65,4 +67,5 @@ def planner_approach_limits(values: dict) -> ApproachLimits:
 
 def planner_travel(values: dict) -> Travel:
     """The travel the approach must stay in, from validated planner parameters."""
-    return Travel(tuple(values["travel_min"]), tuple(values["travel_max"]))
+    return Travel((values["x.travel_min"], values["y.travel_min"]),
+                  (values["x.travel_max"], values["y.travel_max"]))

@@ -55,8 +55,10 @@
     approach_acceleration: 0.2      # per axis [m/s^2]: (M a + B v + F_L + F_S)/Kt < 3.1 A of 10 A
     approach_jerk: 5.0              # per axis [m/s^3]: 40 ms to full acceleration
     approach_tolerance: 1.0e-5      # closer than 10 um on both axes: the contour starts at once
-    travel_min: [-0.13, -0.175]     # = /stage x.travel_min, y.travel_min (paper: 260 x 350 mm)
-    travel_max: [0.13, 0.175]       # = /stage x.travel_max, y.travel_max
+    x.travel_min: -0.13             # the travel the approach stays in: = /stage's
+    x.travel_max: 0.13              # (the stage's default: paper, 260 mm x 350 mm)
+    y.travel_min: -0.175
+    y.travel_max: 0.175
 
 # Controller constants in mm-based units (length_unit = 1e-3 m), DESIGN §5.1-5.6.
 /x/controller:
