@@ -18,6 +18,10 @@ from typing import Callable
 
 import numpy as np
 
+# the name the setpoints of the approach move carry (ContourSetpoint.contour): not a contour
+APPROACH_CONTOUR = "approach"
+
+
 class ContourError(ValueError):
     """An unknown contour name, or a size or duration that is not positive."""
 
