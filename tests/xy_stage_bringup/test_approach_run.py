@@ -15,7 +15,6 @@ from xy_stage_analysis.bag import BagReader, read_messages
 from xy_stage_analysis.batch import COLUMN, trace_metrics
 from xy_stage_analysis.presets import load_preset
 from xy_stage_analysis.runs import load_run, trace_from_bag
-from xy_stage_bringup import graph
 from xy_stage_bringup.graph import RunOptions, run_graph
 
 OFFSET = (0.004, -0.003)        # where the stage is left, from the contour's start [m]
@@ -37,23 +36,10 @@ def approach_run(short_preset, tmp_path_factory):
     contour = preset.contour("circle")
     start = contour.start + np.array(OFFSET)
     ticks = approach_ticks(preset, "circle", start)
-    resolved = graph.resolved_parameters
-
-    def placed_elsewhere(opts):
-        nodes = resolved(opts)
-        stage = nodes["/stage"]
-        stage["x.initial_position"], stage["y.initial_position"] = map(float, start)
-        stage["max_ticks"] += ticks
-        return nodes
-
     out = tmp_path_factory.mktemp("approach") / "run"
-    patch = pytest.MonkeyPatch()
-    patch.setattr(graph, "resolved_parameters", placed_elsewhere)
-    try:
-        summary = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
-                                       out=out, rerun=None, progress=False))
-    finally:
-        patch.undo()
+    summary = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
+                                   out=out, rerun=None, progress=False,
+                                   start=tuple(map(float, start))))
     return summary, out, preset, start, ticks
 
 

@@ -472,3 +472,26 @@ def test_drive_key_writes_a_private_key_once(tmp_path, capsys):
     assert load_key(path) == key                          # never overwritten
     assert main(["drive-key", str(tmp_path / "missing" / "k")]) == 2
     assert "folder does not exist" in capsys.readouterr().err
+
+
+def test_run_refuses_a_start_outside_the_travel_before_anything_starts(tmp_path, capsys):
+    assert main(["run", "--contour", "circle", "--start", "0.5,0",
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "--start: the stage's position x = 500.000 mm is outside the travel" \
+        in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("start, error", [("0.01", "give X,Y in metres"),
+                                          ("0,inf", "X and Y must be finite")])
+def test_run_refuses_a_start_that_is_not_a_position(tmp_path, capsys, start, error):
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--start", start, "--out", str(tmp_path / "run")])
+    assert exit_.value.code == 2 and error in capsys.readouterr().err
+
+
+def test_run_start_places_only_the_simulated_stage(tmp_path, capsys):
+    assert main(["run", "--mode", "realtime", "--drive", "udp://127.0.0.1:47999",
+                 "--drive-id", "xy-emulator", "--start", "0,0",
+                 "--out", str(tmp_path / "run")]) == 2
+    assert "a networked drive is where it was left" in capsys.readouterr().err

@@ -42,9 +42,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from afsmc_controller.controller import LAW
+from contour_planner.contours import APPROACH_CONTOUR
 from stage_contract import topics
 from xy_stage_analysis.bag import typestore
-from afsmc_controller.controller import LAW
 from xy_stage_analysis.files import write_bytes_atomic
 from xy_stage_analysis.metrics import METRIC
 
@@ -335,7 +336,8 @@ class Collector:
             self.setpoints[tick] = (msg.x, msg.y)
             if self.first_setpoint is None:
                 self.first_setpoint = tick
-                self.contour = msg.contour
+            if not self.contour and msg.contour != APPROACH_CONTOUR:
+                self.contour = msg.contour       # the contour's name, not the approach's
             if len(self.setpoint_stamps) < 2 and all(tick != k for k, _ in self.setpoint_stamps):
                 self.setpoint_stamps.append((tick, topics.stamp_ns(msg.header.stamp)))
         elif topic == topics.DIAGNOSTICS:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from contour_planner.contours import APPROACH_CONTOUR
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, bag_qos, deserializer, typestore
 from xy_stage_analysis.batch import COLUMN, column, simulate_reference
@@ -74,7 +75,8 @@ def read_setpoints(reader: BagReader) -> RecordedSetpoints:
         bad = int(ticks[np.flatnonzero(~np.isfinite(reference).all(axis=1))[0]])
         raise BagError(f"{reader.path}: setpoint of tick {bad} is not finite")
     stamps = np.array([topics.stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
-    return RecordedSetpoints(ticks, stamps, reference, msgs[0].contour,
+    contour = next((m.contour for m in msgs if m.contour != APPROACH_CONTOUR), msgs[0].contour)
+    return RecordedSetpoints(ticks, stamps, reference, contour,
                              [(by_tick[k][1], by_tick[k][2]) for k in ticks])
 
 

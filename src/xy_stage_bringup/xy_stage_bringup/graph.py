@@ -30,6 +30,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 
+from contour_planner.approach import ApproachError, approach_needed, plan_approach
+from contour_planner.parameters import planner_approach_limits, planner_travel
 from stage_contract import topics
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
@@ -104,6 +106,8 @@ class RunOptions:
     drive_id: str = ""               # with a udp drive: the drive_id the bridge must see
     drive_timeout: float = 0.2       # with a udp drive: the bridge's watchdogs, both ways [s]
     busy_check_window: float = BUSY_CHECK_WINDOW   # look at the domain this long first [s]
+    start: tuple[float, float] | None = None    # the simulated stage's position at tick 0 [m]
+    #   (None: the contour's start); the planner approaches the contour's start from there
 
 
 def resolved_parameters(opts: RunOptions) -> dict:
@@ -115,8 +119,13 @@ def resolved_parameters(opts: RunOptions) -> dict:
     stage = nodes["/stage"]
     stage.update(mode=opts.mode, max_ticks=lead + ticks, auto_enable=False,
                  expected_subscribers=4)
-    stage["x.initial_position"], stage["y.initial_position"] = map(float, contour.start)
-    nodes["/planner"].update(contour=opts.contour, lead_ticks=lead)
+    planner = nodes["/planner"]
+    planner.update(contour=opts.contour, lead_ticks=lead,
+                   **{f"{a}.{k}": stage[f"{a}.{k}"] for a in topics.AXES
+                      for k in ("travel_min", "travel_max")})    # the approach stays in them
+    start = contour.start if opts.start is None else opts.start
+    stage["x.initial_position"], stage["y.initial_position"] = map(float, start)
+    stage["max_ticks"] += approach_ticks(planner, start, contour.start, opts.preset.sample_time)
     for axis in topics.AXES:
         nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
     kind = drive_kind(opts.drive)
@@ -126,6 +135,21 @@ def resolved_parameters(opts: RunOptions) -> dict:
     except ValueError as exc:
         raise RunError(str(exc)) from exc
     return nodes
+
+
+def approach_ticks(planner: dict, start, target, sample_time: float) -> int:
+    """The ticks the planner streams before the contour when the stage starts at ``start``
+    (its approach plan less the last row, which is the contour's first); 0 within the
+    planner's ``approach_tolerance`` or with ``approach: false``. A start or a move
+    outside the travel is a RunError, before anything starts."""
+    if not planner["approach"] or not approach_needed(start, target, planner["approach_tolerance"]):
+        return 0
+    try:
+        rows = plan_approach(start, (0.0, 0.0), target, planner_approach_limits(planner),
+                             sample_time, planner_travel(planner))
+    except ApproachError as exc:
+        raise RunError(f"--start: {exc}") from exc
+    return max(len(rows) - 1, 0)
 
 
 class Graph:

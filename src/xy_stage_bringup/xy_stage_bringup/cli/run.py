@@ -43,6 +43,18 @@ def drive_timeout(text: str) -> float:
     return value
 
 
+def position(text: str) -> tuple[float, float]:
+    """argparse ``type=`` of --start: ``X,Y`` in metres, finite."""
+    parts = text.split(",")
+    try:
+        x, y = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give X,Y in metres, e.g. 0.01,-0.02") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"{text}: X and Y must be finite")
+    return x, y
+
+
 def rerun_target(text: str) -> str:
     """argparse ``type=`` of --rerun: file, none, spawn, or a viewer's gRPC URL
     rerun+http://HOST[:PORT]/proxy (rerun:// and rerun+https:// too), as Rerun parses it."""
@@ -86,6 +98,9 @@ def add_arguments(parser) -> None:
                              "bridge to a networked drive (needs --mode realtime and --drive-id)")
     parser.add_argument("--drive-id", type=drive_id,
                         help="the drive_id the bridge expects the drive to report")
+    parser.add_argument("--start", type=position, default=None, metavar="X,Y",
+                        help="where the simulated stage is at tick 0 [m] (default: the "
+                             "contour's start); the planner approaches the contour from there")
     parser.add_argument("--drive-timeout", type=drive_timeout, default=None,
                         help="the bridge's watchdogs (silent drive, silent controllers), "
                              "0.001..10 [s] (default 0.2)")
@@ -100,6 +115,9 @@ def option_problem(args) -> str:
         if given:
             return f"{' and '.join(given)} only apply to a networked drive (--drive udp://HOST:PORT)"
         return ""
+    if args.start is not None:
+        return "--start places the simulated stage; a networked drive is where it was left " \
+               "(the planner approaches the contour from its measured position)"
     if args.mode != "realtime":
         return "a networked drive runs on its own clock: use --mode realtime"
     if not args.drive_id:
@@ -148,7 +166,8 @@ def run(args) -> int:
             preset=preset, contour=args.contour, controller=args.controller, out=out,
             mode=args.mode, processes=args.processes, rerun=rerun, timeout=args.timeout,
             drive=args.drive, drive_id=args.drive_id or "",
-            drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout))
+            drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout,
+            start=args.start))
     except graph.OutputError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 1
