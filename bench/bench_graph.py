@@ -6,7 +6,9 @@ Interleaves (A B A B ...) the floor of ``bench_floor.py`` and the project's grap
 full 10 s reference contour, every topic recorded to MCAP (Rerun off: its .rrd is written
 from the bag after a run and is not part of the loop), and reports:
   1. lockstep, one process: the project's tick cost against F0, and its RTF;
-  2. lockstep, one process per node: against F0p;
+  2. lockstep, one process per node: against F0p; and F0raw (the floor on raw CDR bytes,
+     ``bench_floor.py --raw``) against F0: what keeping the hot paths off message objects
+     can give at most;
   3. real time in one process: tick rate, deadline misses, late/missing commands and the
      command latency, beside a bare Python 1 kHz loop on absolute deadlines (the floor of
      what this machine's scheduler allows) measured in the same repeat.
@@ -63,7 +65,8 @@ def main() -> None:
 
     preset = load_preset("reference")
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
-    rows = {key: [] for key in ("F0", "lockstep", "F0p", "processes", "realtime", "baseline")}
+    rows = {key: [] for key in ("F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
+                                "baseline")}
 
     def project(mode: str, processes: bool, name: str) -> dict:
         out = work / f"{name}-{len(rows[name])}"
@@ -78,6 +81,7 @@ def main() -> None:
     try:
         for _ in range(args.repeats):
             rows["F0"].append(measure_floor(False, args.floor_ticks)["tick_us"])
+            rows["F0raw"].append(measure_floor(False, args.floor_ticks, raw=True)["tick_us"])
             s = project("lockstep", False, "lockstep")
             rows["lockstep"].append(s["wall_time_s"] / s["ticks"] * 1e6)
             rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
@@ -100,6 +104,10 @@ def main() -> None:
         print(f"| {label} | {med(rows[floor]):.0f} | {med(rows[ours]):.0f} | "
               f"{med(ratios):.2f} (" + ", ".join(f"{r:.2f}" for r in ratios) + ") | "
               f"{1e3 / med(rows[ours]):.2f} |")
+    raw = [b / a for a, b in zip(rows["F0"], rows["F0raw"])]
+    print(f"| the floor on raw CDR (F0raw: raw subscriptions, pre-serialised publishing) | "
+          f"{med(rows['F0']):.0f} | {med(rows['F0raw']):.0f} | {med(raw):.2f} (" +
+          ", ".join(f"{r:.2f}" for r in raw) + f") | {1e3 / med(rows['F0raw']):.2f} |")
     print()
     print("| real time, one process | bare 1 kHz loop | project | project / loop |")
     print("|---|---:|---:|---:|")
