@@ -23,7 +23,7 @@ from afsmc_controller.estimator import initial_estimator_state
 from afsmc_controller.parameters import CONTROLLER_NODE_PARAMETERS, controller_params
 from stage_contract import topics
 from stage_contract.ros import (COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS, declare_schema,
-                                watch_schema)
+                                spin_node, watch_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
 
 
@@ -140,7 +140,6 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> None:
-    from stage_contract.ros import spin_node
     spin_node(ControllerNode, args)
 
 

@@ -27,7 +27,7 @@ from contour_planner.contours import APPROACH_CONTOUR, ContourError, one_size
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
                                         planner_contour, planner_travel)
 from stage_contract import topics
-from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema
+from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, spin_node
 from stage_contract.schema import check_value
 from stage_interfaces.msg import ContourSetpoint
 from stage_interfaces.srv import StartContour
@@ -172,7 +172,6 @@ class PlannerNode(Node):
 
 
 def main(args=None) -> None:
-    from stage_contract.ros import spin_node
     spin_node(PlannerNode, args)
 
 

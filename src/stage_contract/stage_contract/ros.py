@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 from pathlib import Path
 
+import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
+from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from stage_contract import topics
 from stage_contract.runtime import freeze_heap  # noqa: F401  (re-exported: the nodes' name)
@@ -143,13 +148,6 @@ def spin_node(node_class, args=None) -> None:
     A node that refuses its parameters (``ValueError`` from ``declare_schema`` or the node,
     a parameter of the wrong type) is one line on stderr and exit status 2, no traceback.
     """
-    import signal
-
-    import rclpy
-    from rclpy.exceptions import ParameterException
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -7,10 +7,20 @@ definitions and RIHS01 hashes.
 """
 from __future__ import annotations
 
+import os
+import struct
+import sys
 from functools import lru_cache
 from pathlib import Path
 
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
+                                MessageDefinitionFormat, Qos, QosDurability, QosHistory,
+                                QosLiveliness, QosReliability, QosTime)
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from stage_contract import topics
@@ -29,9 +39,8 @@ def recorded_topics() -> list[tuple[str, str]]:
 
 def interface_directory() -> Path:
     """Where stage_interfaces installed its .msg files: the ament index, else this venv."""
-    import os
-    import sys
     if os.environ.get("AMENT_PREFIX_PATH"):
+        # only in an ament install (which always has it): not a dependency of this package
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory("stage_interfaces")) / "msg"
     return Path(sys.prefix) / "share" / "stage_interfaces" / "msg"
@@ -91,7 +100,6 @@ class BagReader:
     """
 
     def __init__(self, path: Path):
-        from rosbags.rosbag2 import Reader
         self.path = Path(path)
         self.truncated = False
         self.note = ""
@@ -131,12 +139,6 @@ class BagReader:
 
     def _recover(self, mcap_file: Path) -> None:
         """Read ``mcap_file`` sequentially, keeping every complete chunk."""
-        from mcap.records import Channel, Message, Schema
-        from mcap.stream_reader import StreamReader
-        from rosbags.interfaces import (Connection, ConnectionExtRosbag2, MessageDefinition,
-                                        MessageDefinitionFormat)
-        from rosbags.rosbag2.metadata import parse_qos
-
         with open(mcap_file, "rb") as f:
             magic = f.read(len(MCAP_MAGIC))
         if magic != MCAP_MAGIC:
@@ -225,9 +227,6 @@ class BagReader:
 
 def cut_reason(exc: Exception) -> str:
     """What a reader's exception says about the file, in words."""
-    import struct
-
-    from mcap.exceptions import EndOfFile
     if isinstance(exc, (EOFError, EndOfFile, struct.error)):
         return "the file ends in the middle of a record"
     text = str(exc).strip()

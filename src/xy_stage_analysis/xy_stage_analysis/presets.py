@@ -53,6 +53,8 @@ class PresetError(ValueError):
 def config_directories() -> list[Path]:
     """Where preset names are looked up: the repository's ``config/``, then the package share."""
     dirs = [Path(__file__).resolve().parents[3] / "config"]
+    # ament_index_python is not a dependency of this package: without it (or without an
+    # ament install) the repository's config/ is all there is
     try:
         from ament_index_python.packages import get_package_share_directory
         dirs.append(Path(get_package_share_directory("xy_stage_analysis")) / "config")

@@ -26,14 +26,18 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from afsmc_controller.controller import CONTROLLER_NAMES, LAW, LAWS
+from contour_planner.contours import CONTOUR_NAMES
+from xy_stage_analysis.bag import BagError
+from xy_stage_analysis.batch import run_batch
 from xy_stage_analysis.files import write_text_atomic
 from xy_stage_analysis.metrics import METRIC, REPORT_METRICS
 from xy_stage_analysis.outputs import (REPORTS_FOLDER, check_new_folder, dated_folder, staged_folder,
                                        writing)
-from xy_stage_analysis.presets import NODE_SCHEMAS
-from xy_stage_analysis.runs import Run
+from xy_stage_analysis.presets import NODE_SCHEMAS, load_preset
+from xy_stage_analysis.runs import Run, load_run, run_of_case
 from xy_stage_sim.plant import AxisPlant
 
 COLOURS = {law.name: law.colour for law in LAWS}
@@ -342,8 +346,9 @@ def line_colours(runs: list[Run]) -> list[str]:
 def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
     """One figure per contour in the style of the paper's Fig. 4-11 (``labels``: the table
     column of each run)."""
+    # matplotlib takes ~0.6 s to import (pyplot): kept off the start of every xystage command
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use("Agg")          # no display: before pyplot is imported
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
@@ -406,8 +411,6 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
     a failed or interrupted report, a full disk included, leaves nothing behind. An
     OSError of the file system is raised as it is.
     """
-    from tqdm import tqdm
-
     if not runs:
         raise ValueError("nothing to report: no runs")
     check_output_folder(out)
@@ -447,12 +450,6 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
 
 def batch_runs(preset_name: str, contours, controllers, progress: bool = True) -> list[Run]:
     """Every contour x controller of a preset on the batch engine, with a progress bar."""
-    from tqdm import tqdm
-
-    from xy_stage_analysis.batch import run_batch
-    from xy_stage_analysis.presets import load_preset
-    from xy_stage_analysis.runs import run_of_case
-
     preset = load_preset(preset_name)
     with tqdm(total=len(contours) * len(controllers), desc=f"batch {preset.name}", unit="case",
               disable=not progress, file=sys.stderr) as bar:
@@ -487,13 +484,6 @@ def unused_preset_note(given: str | None, fallback, runs: list[Run]) -> str | No
 
 
 def cmd_report(args) -> int:
-    from tqdm import tqdm
-
-    from contour_planner.contours import CONTOUR_NAMES
-    from xy_stage_analysis.bag import BagError
-    from xy_stage_analysis.presets import load_preset
-    from xy_stage_analysis.runs import load_run
-
     if not args.runs and not args.batch:
         print("xystage: error: nothing to report: give run folders or bags, or --batch PRESET",
               file=sys.stderr)

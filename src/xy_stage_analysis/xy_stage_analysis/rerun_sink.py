@@ -35,18 +35,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import yaml
+from rosbags.rosbag2 import Reader
 
-from stage_contract import topics
-from xy_stage_analysis.bag import typestore
 from afsmc_controller.controller import LAW
+from afsmc_controller.parameters import CONTROLLER_PARAMETERS
+from contour_planner.contours import Arc
+from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
+from stage_contract import topics
+from xy_stage_analysis.bag import BagError, typestore
 from xy_stage_analysis.files import write_bytes_atomic
 from xy_stage_analysis.metrics import METRIC
+from xy_stage_analysis.runs import CONTOUR_MATCH_TOLERANCE, joint_indices
 
 TIMELINE = "time"              # s since the contour's start (the first setpoint)
 TICK_TIMELINE = "tick"
@@ -173,8 +180,6 @@ def error_colours(error_um: np.ndarray, scale_um: float) -> np.ndarray:
 
 def _closest_on(primitive, points: np.ndarray) -> np.ndarray:
     """The point of one Line or Arc nearest to each row of ``points`` [m]."""
-    from contour_planner.contours import Arc
-
     if isinstance(primitive, Arc):
         p = primitive
         rel = points - np.asarray(p.centre)
@@ -321,8 +326,6 @@ class Collector:
         if topic == topics.JOINT_STATES:
             msg = store.deserialize_cdr(data, topics.JOINT_STATE_TYPE)
             if self._joints is None:
-                from xy_stage_analysis.bag import BagError
-                from xy_stage_analysis.runs import joint_indices
                 try:
                     self._joints = joint_indices(msg, self.joint_names, topic)
                 except BagError:          # never fail a run over a picture: the first two
@@ -681,11 +684,6 @@ class RunParameters:
 def run_parameters(bag_path: Path) -> RunParameters:
     """The parameters in the params.yaml beside ``bag_path`` (any run folder: a simulated
     stage's or a drive bridge's); the defaults without one, or if it cannot be read."""
-    import yaml
-
-    from afsmc_controller.parameters import CONTROLLER_PARAMETERS
-    from contour_planner.parameters import PLANNER_PARAMETERS
-
     params = Path(bag_path).parent / "params.yaml"
     try:
         nodes = yaml.safe_load(params.read_text())
@@ -706,9 +704,6 @@ def run_parameters(bag_path: Path) -> RunParameters:
 def recorded_contour(params: RunParameters, name: str, rows: Rows):
     """The planner's contour ``name`` (from the run's parameters) if it is the path the
     setpoints followed (as ``runs.recorded_contour_matches`` checks a preset's), else None."""
-    from contour_planner.parameters import planner_contour
-    from xy_stage_analysis.runs import CONTOUR_MATCH_TOLERANCE
-
     if params.planner is None or not name:
         return None
     try:
@@ -732,8 +727,6 @@ def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None,
     The file is written under a temporary name beside ``rrd_path`` and renamed when
     complete, so a stopped or failed conversion leaves no ``.rrd`` (Rerun reports a failed
     write, e.g. a full disk, as a RuntimeError on close)."""
-    import os
-
     rrd_path = Path(rrd_path)
     temporary = rrd_path.with_name(f".{rrd_path.name}.part")
     try:
@@ -749,8 +742,6 @@ def rrd_from_bag(bag_path, rrd_path, recording_name: str | None = None,
 
 
 def _write_rrd(bag_path, rrd_path: Path, recording_name, stop) -> int | None:
-    from rosbags.rosbag2 import Reader
-
     params = run_parameters(Path(bag_path))
     collector = Collector(params.sample_time, params.joint_names)
     count = 0

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES
@@ -331,8 +332,6 @@ def run_sweep(preset: Preset, spec: SweepSpec, executor: concurrent.futures.Exec
 
 
 def _progress_bar(total: int, enabled: bool):
-    from tqdm import tqdm
-
     interactive = sys.stderr.isatty()
     return tqdm(total=total, unit="run", desc="sweep", file=sys.stderr, disable=not enabled,
                 mininterval=0.2 if interactive else 5.0, smoothing=0.1)
@@ -392,6 +391,7 @@ def dask_executor(address: str, timeout: float = 10.0, preset: Preset | None = N
     packages installed).
     """
     timeout = check_timeout(timeout)
+    # distributed takes ~0.4 s to import: only a sweep on a cluster needs it
     try:
         from distributed import Client
     except ImportError as exc:   # pragma: no cover - pinned in requirements.txt
@@ -500,6 +500,7 @@ def format_summary(summary: list[dict], metrics=SUMMARY_METRICS) -> str:
 def plot_sweep(rows: list[dict], path, title: str = "robustness sweep") -> Path:
     """A PNG of the distributions: ATE and TV per controller (boxes: median, quartiles,
     whiskers at p5 and p95), the ECDF of the contour error, and ATE against the mass change."""
+    # matplotlib takes ~0.4 s to import: kept off the start of every xystage command
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
