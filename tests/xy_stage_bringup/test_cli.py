@@ -452,15 +452,31 @@ def test_every_subcommand_module_is_registered_with_the_same_parts():
     assert list(cli.build_parser()._subparsers._group_actions[0].choices) == names
 
 
-def test_a_command_without_ros_never_imports_rclpy(short_preset):
-    code = ("import sys; from xy_stage_bringup.cli import main; "
-            f"code = main(['batch', '--preset', {str(short_preset)!r}, '--contours', 'star', "
-            "'--controllers', 'sgn']); "
-            "assert 'rclpy' not in sys.modules, 'rclpy was imported'; sys.exit(code)")
+def test_the_commands_without_ros_never_import_rclpy(short_preset, lockstep_run, tmp_path):
+    """batch, presets, report, resim and sweep, one after the other in a fresh interpreter:
+    none of them (nor ``xystage`` starting) imports rclpy."""
+    preset = str(short_preset)
+    commands = [
+        ["batch", "--preset", preset, "--contours", "star", "--controllers", "sgn"],
+        ["presets"],
+        ["report", str(lockstep_run), "--quiet", "--out", str(tmp_path / "report")],
+        ["resim", str(lockstep_run), "--controller", "sgn", "--out", str(tmp_path / "resim")],
+        ["sweep", "--preset", preset, "--scenarios", "2", "--workers", "1", "--contours",
+         "circle", "--controllers", "sgn", "--out", str(tmp_path / "sweep"), "--no-progress"],
+    ]
+    code = ("import sys; from xy_stage_bringup.cli import main\n"
+            "assert 'rclpy' not in sys.modules, 'xystage imported rclpy at its start'\n"
+            f"for argv in {commands!r}:\n"
+            "    code = main(argv)\n"
+            "    assert code == 0, (argv[0], code)\n"
+            "    assert 'rclpy' not in sys.modules, f'xystage {argv[0]} imported rclpy'\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=600)
     assert done.returncode == 0, done.stderr
     assert "ATE E_M [µm]" in done.stdout
+    assert (tmp_path / "report" / "report.md").is_file()
+    assert (tmp_path / "resim" / "summary.json").is_file()
+    assert (tmp_path / "sweep" / "sweep.json").is_file()
 
 
 def test_drive_key_writes_a_private_key_once(tmp_path, capsys):

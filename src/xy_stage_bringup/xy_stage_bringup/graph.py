@@ -29,13 +29,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray      # message classes: no rclpy
+from std_srvs.srv import SetBool
 
 from stage_contract import topics
+from stage_contract.runtime import freeze_heap
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
+from xy_stage_analysis.batch import trace_metrics
 from xy_stage_analysis.outputs import write_failure
 from xy_stage_analysis.presets import Preset, write_parameter_file
+from xy_stage_analysis.runs import trace_from_bag
 from xy_stage_bringup.drives import drive_kind
+from xy_stage_bringup.ros_env import DomainInUse, check_domain_id
 from xy_stage_sim.drive import DriveReport, parse_report
 
 NODE_MODULES = {   # node name -> (python module, extra ROS args); /stage: the DriveKind's
@@ -136,9 +142,11 @@ class Graph:
     exists; ``start(...)`` then creates (or spawns) the nodes and the recorder."""
 
     def __init__(self, opts: RunOptions, params_file: Path, interrupted: list | None = None):
+        # rclpy only where the graph runs: every xystage command imports this module at its
+        # start (cli/run.py), and the commands without ROS must start without rclpy
         import rclpy
         from rclpy.experimental import EventsExecutor
-        from rclpy.signals import SignalHandlerOptions
+        from rclpy.signals import SignalHandlerOptions   # (all three: see the comment above)
 
         self.opts = opts
         self.interrupted = interrupted if interrupted is not None else []
@@ -197,9 +205,7 @@ class Graph:
 
     def start(self, bag_path: Path, sink) -> None:
         """Create (or spawn) the nodes and the recorder."""
-        from diagnostic_msgs.msg import DiagnosticArray
-        from std_srvs.srv import SetBool
-
+        # these import rclpy: here, not at the top (see __init__)
         from stage_contract.ros import DIAGNOSTICS_QOS
         from xy_stage_bringup.recorder import RecorderNode
 
@@ -208,12 +214,13 @@ class Graph:
         if opts.processes:
             self.start_processes()
         else:
+            # the node modules import rclpy (see __init__); only a run in one process needs them
             from afsmc_controller.controller_node import ControllerNode
             # the drive's node module, by its description: imported only when it runs here
             node_class = getattr(importlib.import_module(self.drive.module),
                                  self.drive.node_class)
             self.stage = node_class()
-            from contour_planner.planner_node import PlannerNode
+            from contour_planner.planner_node import PlannerNode   # rclpy (see above)
             new += [self.stage, ControllerNode(namespace="/x"), ControllerNode(namespace="/y")]
             # created now (creating a node blocks the spinning thread for a while), spun
             # from start_planner() on; its state subscription keeps only the newest state
@@ -260,7 +267,7 @@ class Graph:
                                            level, status.message)
 
     def spin(self, seconds: float = 0.05) -> None:
-        from stage_contract.ros import spin_and_service
+        from stage_contract.ros import spin_and_service   # imports rclpy (see __init__)
         spin_and_service(self.executor, self.nodes, seconds)
 
     def dead_children(self) -> list[str]:
@@ -349,7 +356,6 @@ class Graph:
         """Servo on. A bridge refuses until its drive has identified itself: ask again.
         Done when the answer says so, or when the drive's diagnostics report it enabled
         (a loaded machine can deliver the answer late)."""
-        from std_srvs.srv import SetBool
         deadline = time.monotonic() + timeout
         answer = None
         while time.monotonic() < deadline:
@@ -372,7 +378,7 @@ class Graph:
         return self.report.enabled
 
     def shutdown(self) -> None:
-        import rclpy
+        import rclpy                      # not at the top (see __init__)
         for p in self.children.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
@@ -417,7 +423,6 @@ def run_graph(opts: RunOptions) -> dict:
     if out.exists():
         raise RunError(f"{out} exists already; choose a new --out (runs are never overwritten)")
     nodes = resolved_parameters(opts)
-    from xy_stage_bringup.ros_env import DomainInUse, check_domain_id
     domain = check_domain_id(os.environ.get("ROS_DOMAIN_ID", "0") or "0", "ROS_DOMAIN_ID ")
     held = DomainInUse(domain)
     if not held.held:
@@ -487,7 +492,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     try:
         if opts.rerun and opts.rerun != "file":
             # live to a viewer: stream during the run (an .rrd file is written from the bag
-            # after the run instead, which costs the 1 kHz loop nothing)
+            # after the run instead, which costs the 1 kHz loop nothing); rerun_sink is
+            # imported here: rerun takes ~0.5 s to import, and every xystage command imports graph
             from xy_stage_analysis.rerun_sink import RerunSink
             sink = RerunSink.for_run(opts, recording_name=out.name)
         graph = Graph(opts, params_file, interrupted)
@@ -500,7 +506,6 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         graph.start(bag_path, sink)
         sink = None                                  # the recorder closes it
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
-        from stage_contract.ros import freeze_heap
         freeze_heap()                  # no full garbage collection of the start-up heap mid-run
         graph.enable()
         if graph.deferred:
@@ -644,6 +649,7 @@ def _write_rrd(bag_path: Path, rrd: Path, name: str, summary: dict, interrupted:
         return "the run failed"
     if not bag_path.exists() or "bag_error" in summary:
         return "no readable bag"
+    # rerun takes ~0.5 s to import: not at the start of every xystage command (cli/run.py)
     from xy_stage_analysis.rerun_sink import rrd_from_bag
     try:
         written = rrd_from_bag(bag_path, rrd, recording_name=name, stop=lambda: bool(interrupted))
@@ -685,9 +691,6 @@ def _write_summary(out: Path, summary: dict, interrupted: list) -> None:
 
 def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
     """ATE, TESD, TV, HF and contour error of a run, from its bag (see ``runs``)."""
-    from xy_stage_analysis.batch import trace_metrics
-    from xy_stage_analysis.runs import trace_from_bag
-
     with BagReader(bag_path) as reader:
         recorded = trace_from_bag(reader, opts.preset.sample_time)
     metrics = trace_metrics(recorded.trace, opts.preset.sample_time,

@@ -11,14 +11,19 @@ follow it.
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 from pathlib import Path
 
+import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from stage_contract.ros import UnknownMessageType, message_class, topic_qos
 from xy_stage_analysis.bag import BagError, BagReader
+from xy_stage_analysis.runs import run_folder
+from xy_stage_bringup.ros_env import isolate, requested_domain
 
 
 def publisher_class(type_name: str):
@@ -50,7 +55,6 @@ def check_rate(rate: float) -> float:
 
 def bag_of(path: Path) -> Path:
     """The bag to read: the ``bag/`` of a run folder (``runs.run_folder``), else ``path``."""
-    from xy_stage_analysis.runs import run_folder
     folder = run_folder(path)
     return Path(path) if folder is None else folder[1]
 
@@ -116,12 +120,6 @@ def replay(bag: Path, rate: float = 1.0, topics: list[str] | None = None, loop: 
 
 
 def cmd_replay(args) -> int:
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    import signal
-
-    from xy_stage_bringup.ros_env import isolate, requested_domain
     try:
         rate = 0.0 if args.fast else check_rate(1.0 if args.rate is None else args.rate)
         selected = None
