@@ -158,7 +158,7 @@ def test_errors_are_clear(lockstep_run, short_preset, tmp_path, capsys):
     (tmp_path / "a-file").write_text("not a folder")
     assert main(["report", "--batch", str(short_preset), "--contours", "circle", "--quiet",
                  "--out", str(tmp_path / "a-file")]) == 2
-    assert "a-file is a file, not a folder" in capsys.readouterr().err
+    assert "a-file exists and is not a folder (never overwritten)" in capsys.readouterr().err
     assert (tmp_path / "a-file").read_text() == "not a folder"
     with pytest.raises(ValueError, match="nothing to report"):
         write_report([], tmp_path / "d", "empty")

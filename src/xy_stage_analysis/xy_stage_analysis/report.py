@@ -393,15 +393,6 @@ def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
     plt.close(fig)
 
 
-def check_output_folder(out: Path) -> None:
-    """A report folder must be new or empty: a report never overwrites anything."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out} is a file, not a folder; choose a new --out folder")
-    if out.is_dir() and any(out.iterdir()):
-        raise ValueError(f"{out} exists and is not empty; choose a new --out "
-                         "(reports are never overwritten)")
-
-
 def write_report(runs: list[Run], out: Path, title: str, progress: bool = False) -> Path:
     """The report folder for ``runs``; returns the path of report.md.
 
@@ -413,7 +404,6 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
     """
     if not runs:
         raise ValueError("nothing to report: no runs")
-    check_output_folder(out)
     check_new_folder(out, "--out", empty_ok=True)
     table = table_of(runs)          # rejects two runs of one cell
     with staged_folder(out) as work:
@@ -498,8 +488,7 @@ def cmd_report(args) -> int:
     out = Path(args.out) if args.out else dated_folder(REPORTS_FOLDER)
     try:                    # PresetError and OutputError are ValueErrors
         with writing(out, keep=(BagError, ValueError)):   # a full disk: WriteFailed
-            check_output_folder(out)        # before any run is read or simulated
-            check_new_folder(out, "--out", empty_ok=True)          # and that it can be written
+            check_new_folder(out, "--out", empty_ok=True)   # before any run is read or simulated
             if args.batch:
                 runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
                                   args.controllers or CONTROLLER_NAMES, progress)
