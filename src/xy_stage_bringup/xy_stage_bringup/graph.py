@@ -39,6 +39,7 @@ from stage_contract.runtime import freeze_heap
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.batch import trace_metrics
+from xy_stage_analysis import outputs
 from xy_stage_analysis.outputs import write_failure
 from xy_stage_analysis.presets import Preset, write_parameter_file
 from xy_stage_analysis.runs import trace_from_bag
@@ -444,8 +445,10 @@ def run_graph(opts: RunOptions) -> dict:
     when an output cannot be written (a full disk): then there is no summary, or one that
     says the run failed. Every other ending is in the summary's ``outcome``."""
     out = Path(opts.out)
-    if out.exists():
-        raise RunError(f"{out} exists already; choose a new --out (runs are never overwritten)")
+    try:
+        outputs.check_new_folder(out, "--out", empty_ok=False)
+    except outputs.OutputError as exc:
+        raise RunError(str(exc)) from None
     nodes = resolved_parameters(opts)
     domain = check_domain_id(os.environ.get("ROS_DOMAIN_ID", "0") or "0", "ROS_DOMAIN_ID ")
     held = DomainInUse(domain)
