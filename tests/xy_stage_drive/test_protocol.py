@@ -1,10 +1,13 @@
-"""The networked drive's UDP protocol: round trips, CRC, kinds, addresses."""
+"""The networked drive's UDP protocol: round trips, seals, kinds, addresses."""
 import math
 
 import pytest
 
+from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 
+KEY = bytes(range(100, 132))                 # a session key
+SEALER = auth.Sealer(KEY)
 STATE = dict(sequence=7, tick=123456789, drive_id="xy-emulator", flags=proto.ENABLED,
              fault=int(proto.FaultCode.NONE), command_sequence=6, round_trip_us=850,
              deadline_misses=3, rejected=1, position=[0.0125, -0.003],
@@ -12,38 +15,56 @@ STATE = dict(sequence=7, tick=123456789, drive_id="xy-emulator", flags=proto.ENA
 
 
 def test_state_round_trip():
-    packet = proto.build_state(**STATE)
-    assert len(packet) == 103 and packet[:4] == b"XYD1"
-    back = proto.parse_state(packet)
+    packet = proto.build_state(SEALER, **STATE)
+    assert len(packet) == proto.STATE_SIZE == 131 and packet[:4] == b"XYD2" and packet[4] == 1
+    back = proto.parse_state(SEALER, packet)
     for key, value in STATE.items():
         assert (list(back[key]) if isinstance(value, list) else back[key]) == value
 
 
 def test_command_round_trip_keeps_nan_for_the_drive_to_judge():
-    packet = proto.build_command(42, 99, proto.ENABLE | proto.RESET, [math.nan, 2.5])
-    back = proto.parse_command(packet)
+    packet = proto.build_command(SEALER, 42, 99, proto.ENABLE | proto.RESET, [math.nan, 2.5])
+    assert len(packet) == proto.COMMAND_SIZE == 66 and packet[4] == 2
+    back = proto.parse_command(SEALER, packet)
     assert back.sequence == 42 and back.tick == 99 and back.flags == 3
     assert math.isnan(back.current[0]) and back.current[1] == 2.5
     assert not proto.finite(back.current)
 
 
-@pytest.mark.parametrize("flip", [0, 5, 20, 37])
+def test_the_tag_is_the_hmac_sha256_of_the_rest_under_the_session_key():
+    packet = proto.build_command(SEALER, 1, 2, 0, [0.0, 0.0])
+    assert packet == auth.seal(KEY, packet[:-32])
+
+
+@pytest.mark.parametrize("flip", [0, 5, 20, 33, 34, 65])
 def test_any_flipped_bit_is_rejected(flip):
-    packet = bytearray(proto.build_command(1, 2, 0, [0.0, 0.0]))
+    packet = bytearray(proto.build_command(SEALER, 1, 2, 0, [0.0, 0.0]))
     packet[flip] ^= 0x10
-    with pytest.raises(proto.ProtocolError):
-        proto.parse_command(bytes(packet))
+    with pytest.raises(proto.BAD_PACKET):
+        proto.parse_command(SEALER, bytes(packet))
+
+
+def test_another_key_or_session_is_rejected():
+    for key in (auth.LOOPBACK_KEY, bytes(32), KEY[::-1]):
+        with pytest.raises(auth.AuthError):
+            proto.parse_state(auth.Sealer(key), proto.build_state(SEALER, **STATE))
+        with pytest.raises(auth.AuthError):
+            proto.parse_command(SEALER, proto.build_command(auth.Sealer(key), 1, 2, 0, [0, 0]))
 
 
 def test_kinds_and_sizes_are_checked():
     with pytest.raises(proto.ProtocolError):
-        proto.parse_command(proto.build_state(**STATE))
+        proto.parse_command(SEALER, proto.build_state(SEALER, **STATE))
     with pytest.raises(proto.ProtocolError):
-        proto.parse_state(proto.build_command(1, 2, 0, [0.0, 0.0]))
+        proto.parse_state(SEALER, proto.build_command(SEALER, 1, 2, 0, [0.0, 0.0]))
     with pytest.raises(proto.ProtocolError):
-        proto.parse_command(b"XYD1\x02short")
+        proto.parse_command(SEALER, b"XYD2\x02short")
     with pytest.raises(proto.ProtocolError, match="wrong size"):
-        proto.parse_command(proto.build_command(1, 2, 0, [0.0, 0.0]) + b"junk")
+        proto.parse_command(SEALER, proto.build_command(SEALER, 1, 2, 0, [0.0, 0.0]) + b"junk")
+    old = bytearray(proto.build_command(SEALER, 1, 2, 0, [0.0, 0.0]))
+    old[:4] = b"XYD1"                                     # the unauthenticated protocol's
+    with pytest.raises(proto.ProtocolError, match="magic"):
+        proto.parse_command(SEALER, bytes(old))
 
 
 def test_addresses():
@@ -54,9 +75,12 @@ def test_addresses():
 
 
 def test_the_fast_codecs_match_the_construct_declaration():
-    """build_/parse_ use struct codecs on the 1 kHz path; the construct structs declare the
-    wire format: both must agree byte for byte, every field at its full range."""
+    """build_/parse_ use struct codecs and a Sealer on the 1 kHz path; the construct structs
+    declare the wire format: both must agree byte for byte, every field at its full range,
+    the tag included."""
     import random
+
+    from construct import ChecksumError
     rng = random.Random(7)
     for _ in range(200):
         state = dict(sequence=rng.randrange(2**32), tick=rng.randrange(2**64),
@@ -66,23 +90,27 @@ def test_the_fast_codecs_match_the_construct_declaration():
                      deadline_misses=rng.randrange(2**32), rejected=rng.randrange(2**32),
                      position=[rng.uniform(-1, 1), rng.uniform(-1e300, 1e300)],
                      velocity=[rng.uniform(-1, 1), -0.0], current=[math.inf, rng.uniform(-10, 10)])
-        packet = proto.build_state(**state)
-        assert packet == proto.StatePacket.build({"body": {"value": state}})
-        declared = proto.StatePacket.parse(packet).body.value
-        fast = proto.parse_state(packet)
+        packet = proto.build_state(SEALER, **state)
+        assert packet == proto.StatePacket.build({"body": {"value": state}}, key=KEY)
+        declared = proto.StatePacket.parse(packet, key=KEY).body.value
+        fast = proto.parse_state(SEALER, packet)
         for key in state:
             assert list(fast[key]) == list(declared[key]) if isinstance(state[key], list) \
                 else fast[key] == declared[key] == getattr(fast, key)
         command = dict(sequence=rng.randrange(2**32), tick=rng.randrange(2**64),
                        flags=rng.randrange(256), current=[rng.uniform(-10, 10), math.nan])
-        packet = proto.build_command(**command)
-        assert packet == proto.CommandPacket.build({"body": {"value": command}})
-        fast = proto.parse_command(packet)
+        packet = proto.build_command(SEALER, **command)
+        assert packet == proto.CommandPacket.build({"body": {"value": command}}, key=KEY)
+        fast = proto.parse_command(SEALER, packet)
         assert (fast.sequence, fast.tick, fast.flags, fast.current[0]) == \
             (command["sequence"], command["tick"], command["flags"], command["current"][0])
-    assert proto.STATE_SIZE == 103 and proto.COMMAND_SIZE == 38
+        with pytest.raises(ChecksumError):        # the declaration checks the tag too
+            proto.CommandPacket.parse(packet, key=auth.LOOPBACK_KEY)
+    assert proto.STATE_SIZE == 131 and proto.COMMAND_SIZE == 66
+    assert proto.StatePacket.sizeof() == proto.STATE_SIZE
+    assert proto.CommandPacket.sizeof() == proto.COMMAND_SIZE
 
 
 def test_a_drive_id_longer_than_its_field_is_refused():
     with pytest.raises(ValueError, match="longer than 16 bytes"):
-        proto.build_state(**{**STATE, "drive_id": "a-very-long-drive-name"})
+        proto.build_state(SEALER, **{**STATE, "drive_id": "a-very-long-drive-name"})

@@ -28,7 +28,9 @@ Handshake (two datagrams, both sealed with the long-term key K)
 Seal
     ``seal(key, body) = body || HMAC-SHA256(key, body)`` (32 bytes), checked with
     ``hmac.compare_digest``. It replaces the CRC-32 of the unauthenticated protocol: it
-    detects corruption as well.
+    detects corruption as well. On the 1 kHz path a ``Sealer`` holds the key's HMAC state
+    (the hashed inner and outer pads) once, and each packet costs a copy of it and one
+    update (~1.4 us instead of ~2.0 us for ``hmac.digest``, which derives the pads anew).
 
 Without a key file the link uses ``LOOPBACK_KEY``, a well-known key: the same packets and
 handshake, no secret. It is meant for an emulator on this machine; the emulator refuses a
@@ -41,7 +43,7 @@ import hmac
 import os
 import secrets
 import stat
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 MAGIC = b"XYD2"
@@ -61,6 +63,10 @@ class AuthError(ValueError):
 
 class KeyFileError(ValueError):
     """A key file that cannot be used: missing, readable by others, or malformed."""
+
+
+class WrongDrive(ValueError):
+    """An authentic WELCOME from a drive that reports another drive_id than the expected."""
 
 
 def load_key(path: str | os.PathLike) -> bytes:
@@ -113,6 +119,35 @@ def unseal(key: bytes, data: bytes) -> bytes:
     return body
 
 
+class Sealer:
+    """``seal``/``unseal`` under one key, its HMAC state computed once: what every STATE and
+    COMMAND of a session goes through."""
+    __slots__ = ("key", "_mac")
+
+    def __init__(self, key: bytes):
+        self.key = key
+        self._mac = hmac.new(key, digestmod=hashlib.sha256)
+
+    def tag(self, body) -> bytes:
+        mac = self._mac.copy()
+        mac.update(body)
+        return mac.digest()
+
+    def seal(self, body: bytes) -> bytes:
+        return body + self.tag(body)
+
+    def check(self, data: bytes) -> None:
+        """``AuthError`` unless the last TAG_SIZE bytes of ``data`` are the tag of the rest."""
+        if len(data) <= TAG_SIZE:
+            raise AuthError("packet too short to carry an HMAC")
+        if not hmac.compare_digest(self.tag(data[:-TAG_SIZE]), data[-TAG_SIZE:]):
+            raise AuthError("HMAC mismatch (another key, another session, or a corrupted packet)")
+
+    def unseal(self, data: bytes) -> bytes:
+        self.check(data)
+        return data[:-TAG_SIZE]
+
+
 def session_key(key: bytes, client_nonce: bytes, drive_nonce: bytes) -> bytes:
     """Ks = HMAC-SHA256(K, "xy-stage session" || client_nonce || drive_nonce)."""
     return hmac.digest(key, SESSION_LABEL + client_nonce + drive_nonce, "sha256")
@@ -160,6 +195,10 @@ class Session:
     address: tuple
     key: bytes
     last_sequence: int = -1
+    sealer: Sealer = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        self.sealer = Sealer(self.key)
 
     def accept_sequence(self, sequence: int) -> None:
         """A sequence number must rise within a session: an equal or older one is a
@@ -199,12 +238,12 @@ class DriveSessions:
     def open_command(self, data: bytes, sender) -> tuple[bytes, bool]:
         if self.current is not None and sender == self.current.address:
             try:
-                return unseal(self.current.key, data), False
+                return self.current.sealer.unseal(data), False
             except AuthError:
                 pass                  # perhaps the first command of a new handshake
         for session in self.pending:
             if session.address == sender:
-                body = unseal(session.key, data)
+                body = session.sealer.unseal(data)
                 self.current = session
                 self.pending = [s for s in self.pending if s is not session]
                 return body, True
@@ -215,31 +254,43 @@ class DriveSessions:
         session exists)."""
         if self.current is None:
             return None
-        return seal(self.current.key, body), self.current.address
+        return self.current.sealer.seal(body), self.current.address
 
 
 class HostSession:
     """The host's (bridge's) side: ``hello()`` starts a handshake with a fresh nonce,
-    ``on_welcome(data)`` completes it, then ``seal_command`` / ``open_state`` protect the
-    session's packets. A WELCOME for another nonce, or any packet without the key, raises
-    ``AuthError`` and changes nothing."""
+    ``on_welcome(data)`` completes it, then ``seal_command`` / ``open_state`` (or
+    ``sealer`` directly) protect the session's packets. A WELCOME for another nonce, or any
+    packet without the key, raises ``AuthError`` and changes nothing; so does an authentic
+    WELCOME from another drive than ``expected_drive_id`` (``WrongDrive``). A new handshake
+    keeps the session it replaces until its WELCOME arrives."""
 
     def __init__(self, key: bytes, nonce=secrets.token_bytes):
         self.key = key
         self.nonce = nonce
         self.client_nonce: bytes | None = None
         self.session_key: bytes | None = None
+        self.sealer: Sealer | None = None
         self.drive_id: str | None = None
+        self.answered = False             # the WELCOME of the newest HELLO has come
 
     def hello(self) -> bytes:
         self.client_nonce = self.nonce(NONCE_SIZE)
+        self.answered = False
         return build_hello(self.key, self.client_nonce)
 
-    def on_welcome(self, data: bytes) -> str:
+    def on_welcome(self, data: bytes, expected_drive_id: str | None = None) -> str:
         client_nonce, drive_nonce, drive_id = parse_welcome(self.key, data)
         if client_nonce != self.client_nonce:
             raise AuthError("WELCOME for another handshake (replayed or late)")
+        if self.answered:
+            raise AuthError("WELCOME repeated: this handshake is complete")
+        if expected_drive_id is not None and drive_id != expected_drive_id:
+            raise WrongDrive(f"wrong drive: it reports {drive_id!r}, expected "
+                             f"{expected_drive_id!r}")
         self.session_key = session_key(self.key, client_nonce, drive_nonce)
+        self.sealer = Sealer(self.session_key)
+        self.answered = True              # a second copy of this WELCOME is refused
         self.drive_id = drive_id
         return drive_id
 
@@ -248,11 +299,11 @@ class HostSession:
         return self.session_key is not None
 
     def seal_command(self, body: bytes) -> bytes:
-        if self.session_key is None:
+        if self.sealer is None:
             raise AuthError("no session yet: the drive has not answered the HELLO")
-        return seal(self.session_key, body)
+        return self.sealer.seal(body)
 
     def open_state(self, data: bytes) -> bytes:
-        if self.session_key is None:
+        if self.sealer is None:
             raise AuthError("no session yet")
-        return unseal(self.session_key, data)
+        return self.sealer.unseal(data)

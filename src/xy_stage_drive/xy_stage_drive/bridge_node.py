@@ -3,9 +3,16 @@
 It replaces the stage node one for one (same topics, services and diagnostics), so the
 planner, the controllers and the recorder run unchanged against a networked drive. It
 refuses to start unless ``expected_drive_id`` names the drive it expects, never sends an
-enable until ``/stage/enable`` is called, checks every state packet (CRC, sequence, drive
-id) and every command (finite, within the current limit), and stops forwarding motion when
-the drive goes silent or the controllers stop: the drive then disables itself.
+enable until ``/stage/enable`` is called, checks every state packet (its HMAC under the
+session key, sequence, drive id) and every command (finite, within the current limit), and
+stops forwarding motion when the drive goes silent or the controllers stop: the drive then
+disables itself.
+
+The link is authenticated (``auth.py``): the bridge reads the drive's secret from
+``key_file`` (``auth.LOOPBACK_KEY`` without one), says HELLO every ``HELLO_EVERY_S`` until
+the drive's WELCOME for that HELLO arrives, and again once the drive has been silent for
+``state_timeout`` (a restarted drive has no session and sends nothing until a new
+handshake). A WELCOME from another drive than ``expected_drive_id`` faults it.
 
 The rules it shares with the simulated stage (command validity, following error, the fault
 latch and the enable and reset rules, command timeout, tick statistics, the diagnostics
@@ -28,6 +35,7 @@ from stage_contract import topics
 from stage_contract.ros import (COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS,
                                 declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
+from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_sim import drive
 from xy_stage_sim.drive import Fault, FaultKind
@@ -43,6 +51,9 @@ BRIDGE_PARAMETERS = {
                           description="the drive, udp://HOST:PORT"),
     "expected_drive_id": dict(default="", description="the drive_id the drive must report; "
                                                       "the bridge refuses to start without it"),
+    "key_file": dict(default="", description="the drive's secret key file (mode 0600, "
+                                             "`xystage drive-key`); empty: the well-known "
+                                             "loopback key, no secret"),
     "state_timeout": dict(default=0.2, range=(1e-3, 10.0),
                           description="no state packet for this long faults the bridge [s]"),
     "command_timeout": dict(default=0.2, range=(1e-3, 10.0),
@@ -64,10 +75,13 @@ class BridgeStats(drive.TickStatistics):
 
     def __init__(self):
         super().__init__(answers_per_tick=1)
-        self.bad_packets = 0          # CRC or format errors
-        self.stale_states = 0         # repeated or older sequence numbers
+        self.bad_packets = 0          # format errors, a tag that fails (forged, corrupted,
+                                      # another session), a WELCOME not for our HELLO
+        self.stale_states = 0         # repeated or older sequence numbers: replays
         self.superseded_states = 0    # read behind a newer one: not published
-        self.drive_restarts = 0       # the drive's sequence and tick started again
+        self.drive_restarts = 0       # a new session whose drive's tick started again
+        self.hellos_sent = 0
+        self.sessions = 0             # handshakes completed
         self.lost_states = 0          # gaps in the state sequence
         self.commands_sent = 0
         self.drive_misses = 0
@@ -106,6 +120,15 @@ class DriveBridgeNode(Node):
         self.sample_time = p["sample_time"]
         self.sample_ns = topics.seconds_to_ns(self.sample_time)
         self.host, self.port = proto.parse_address(p["drive_address"])
+        # a bad key file is one line (spin_node): auth.KeyFileError is a ValueError
+        key = auth.load_key(p["key_file"]) if p["key_file"] else auth.LOOPBACK_KEY
+        self.key_source = f"key file {p['key_file']}" if p["key_file"] \
+            else "the loopback key (no key_file)"
+        self.session = auth.HostSession(key)
+        self.last_hello_ns = 0
+        self.last_hello: bytes | None = None      # the packets last sent: for the
+        self.last_command: bytes | None = None    # conformance suite's replay checks
+        self.new_session = False           # the next state is a new session's first
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect((self.host, self.port))
         self.sock.setblocking(False)
@@ -150,8 +173,10 @@ class DriveBridgeNode(Node):
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.create_timer(0.01, self.on_watchdog)
         self.running = True
+        self.hello(time.monotonic_ns())
         self.get_logger().info(f"bridge to {p['drive_address']} (expecting drive "
-                               f"{p['expected_drive_id']!r}), disabled until enable")
+                               f"{p['expected_drive_id']!r}, {self.key_source}), disabled "
+                               f"until enable")
 
     # ------------------------------------------------------------------ status
     @property
@@ -189,18 +214,70 @@ class DriveBridgeNode(Node):
 
     # ------------------------------------------------------------------ network side
     def send(self, current=(0.0, 0.0), tick: int | None = None) -> None:
+        """One COMMAND, sealed with the session key (nothing before the first handshake)."""
+        sealer = self.session.sealer
+        if sealer is None:
+            return
         active = self.enabled and not self.bridge_fault and self.drive_verified and not self.finished
         flags = (proto.ENABLE if active else 0) | (proto.RESET if self.reset_pending else 0)
         if self.reset_pending:
             self.reset_pending -= 1
         self.sequence += 1
-        packet = proto.build_command(self.sequence, self.drive_tick if tick is None else tick,
-                                     flags, current if active else (0.0, 0.0))
+        packet = proto.build_command(sealer, self.sequence,
+                                     self.drive_tick if tick is None else tick, flags,
+                                     current if active else (0.0, 0.0))
         self.last_sent_ns = time.monotonic_ns()
+        self.last_command = packet
         try:
             self.sock.send(packet)
         except OSError:
             pass
+
+    HELLO_EVERY_S = 0.1      # a HELLO unanswered this long is said again (a fresh nonce)
+
+    def hello(self, now_ns: int) -> None:
+        """Start a handshake: a HELLO with a fresh nonce. The session there is (if any)
+        stays in use until the WELCOME for this HELLO arrives."""
+        packet = self.session.hello()
+        self.last_hello, self.last_hello_ns = packet, now_ns
+        self.stats.hellos_sent += 1
+        try:
+            self.sock.send(packet)
+        except OSError:
+            pass
+
+    def needs_hello(self, now_ns: int) -> bool:
+        """No session yet, or the drive silent for ``state_timeout`` (restarted, or its
+        session lost): say HELLO, every HELLO_EVERY_S."""
+        return (self.running and now_ns - self.last_hello_ns >= self.HELLO_EVERY_S * 1e9
+                and (not self.session.established or self.state_watchdog.expired(now_ns)))
+
+    def on_welcome(self, data: bytes) -> None:
+        """The drive's answer to our HELLO: a new session. Until its first command reaches
+        the drive, the drive keeps the old one; so send one at once. A session after an
+        earlier one is a drive that lost ours (restarted, or silent for state_timeout): it
+        comes back disabled, with new numbering and perhaps a new clock."""
+        try:
+            self.session.on_welcome(data, self.params["expected_drive_id"])
+        except auth.WrongDrive as exc:
+            self.set_fault(Fault(FaultKind.WRONG_DRIVE, str(exc)))
+            return
+        except auth.AuthError:
+            self.stats.bad_packets += 1     # another key, another HELLO's, a copy
+            return
+        self.stats.sessions += 1
+        if self.stats.sessions > 1:
+            if self.enabled and self.bridge_fault is None:
+                self.set_fault(Fault(FaultKind.DRIVE_RESTARTED,
+                                     "drive restarted or lost its session: a new handshake, "
+                                     "the drive is disabled"))
+            self.new_session = True
+            self.state_sequence = 0          # its numbering restarts with the session
+            self.origin_ns = None            # perhaps a new clock: stamps stay on the wall clock
+            self.arrival_ns, self.next_due_ns = None, 0
+            self.pending = self.published = None     # the old session's: never published
+            self.received_ns.clear()
+        self.send()                          # the first command: the drive switches to us
 
     # The socket is served from the spinning thread: the spin loop waits at most
     # ``next_wakeup()`` in the executor and then calls ``service()``. No receive thread: one
@@ -281,39 +358,41 @@ class DriveBridgeNode(Node):
                 and self.last_command_tick < self.published[0]
                 and time.monotonic_ns() - self.published[1] < self.HOLD_S * 1e9)
 
-    RESTART_GAP = 100        # states this far behind, their tick behind too: a restarted drive
-
-    def on_drive_restart(self, state) -> None:
-        """The drive started again (its sequence and tick went back): it lost its session
-        and comes back disabled. Fault (motion stopped until reset), then follow its new
-        numbering and clock so that a reset and an enable bring it back."""
+    def on_first_state_of_session(self, state) -> None:
+        """The first state of a session after an earlier one: a drive whose tick went back
+        restarted (counted, and faulted if not faulted already)."""
+        self.new_session = False
+        if state.tick >= self.drive_tick:
+            return
         self.stats.drive_restarts += 1
-        reason = (f"drive restarted: its state sequence went from {self.state_sequence} to "
-                  f"{state.sequence} and its tick from {self.drive_tick} to {state.tick}")
+        reason = (f"drive restarted: a new session, its tick went from {self.drive_tick} to "
+                  f"{state.tick}")
         if self.bridge_fault is not None:
             self.get_logger().warning(f"{reason} (fault already set: {self.bridge_fault})")
         self.set_fault(Fault(FaultKind.DRIVE_RESTARTED, reason))
-        self.state_sequence = state.sequence - 1
-        self.origin_ns = None            # its tick 0 is now: stamps stay on the wall clock
-        self.arrival_ns, self.next_due_ns = None, 0
-        self.pending = self.published = None     # the old numbering's: never published
-        self.received_ns.clear()
 
     def accept_state(self, data: bytes, now: int):
         """Check one datagram and take the drive's status from it; the state if it is a new
-        one from the expected drive, else None (bad, stale, or another drive: counted)."""
+        one of this session from the expected drive, else None (a WELCOME, handled; bad,
+        stale, or another drive: counted)."""
+        if auth.is_handshake(data):
+            with self.lock:
+                self.on_welcome(data)
+            return None
+        sealer = self.session.sealer
         try:
-            state = proto.parse_state(data)
-        except proto.ProtocolError:
+            if sealer is None:
+                raise auth.AuthError("a state before any session")
+            state = proto.parse_state(sealer, data)
+        except proto.BAD_PACKET:
             self.stats.bad_packets += 1
             return None
         with self.lock:
             if state.sequence <= self.state_sequence:
-                if self.state_sequence - state.sequence <= self.RESTART_GAP \
-                        or state.tick >= self.drive_tick:
-                    self.stats.stale_states += 1
-                    return None
-                self.on_drive_restart(state)
+                self.stats.stale_states += 1      # a replay: sealed by this session, seen
+                return None
+            if self.new_session:
+                self.on_first_state_of_session(state)
             if self.state_sequence and state.sequence > self.state_sequence + 1:
                 self.stats.lost_states += state.sequence - self.state_sequence - 1
             self.state_sequence = state.sequence
@@ -428,8 +507,7 @@ class DriveBridgeNode(Node):
 
     def on_enable(self, request, response):
         with self.lock:
-            refused = "refused: the drive has not identified itself yet" \
-                if request.data and not self.drive_verified \
+            refused = self.not_verified_reason() if request.data and not self.drive_verified \
                 else self.servo.switch(bool(request.data), self.tick)
             if refused:
                 response.success = False
@@ -440,6 +518,19 @@ class DriveBridgeNode(Node):
                 response.message = "enabled" if self.enabled else "disabled: zero current"
             self.send()
         return response
+
+    def not_verified_reason(self) -> str:
+        """Why an enable is refused before the drive identified itself: with no WELCOME to
+        any HELLO, no drive answers there with our key (a key mismatch looks the same as
+        no drive: a drive never answers a packet it cannot authenticate)."""
+        reason = "refused: the drive has not identified itself yet"
+        if self.bridge_fault:
+            return f"{reason} ({self.bridge_fault})"
+        if not self.session.established:
+            return (f"{reason}: no answer to {self.stats.hellos_sent} HELLO(s) sent to "
+                    f"{self.params['drive_address']}: no drive there, or it has another key "
+                    f"than {self.key_source}")
+        return f"{reason}: a session, but no state packet from the drive yet"
 
     def on_reset(self, request, response):
         with self.lock:
@@ -461,6 +552,8 @@ class DriveBridgeNode(Node):
             if self.drive_verified and self.state_watchdog.expired(now):
                 self.set_fault(Fault(FaultKind.STATE_TIMEOUT, f"drive silent for "
                                      f"{self.state_watchdog.age_ns(now) / 1e6:.0f} ms"))
+            if self.needs_hello(now):
+                self.hello(now)
             if self.enabled and self.commands_flowing and not self.finished \
                     and self.command_watchdog.expired(now):
                 # commands that flowed and stopped: the controllers are gone

@@ -6,6 +6,13 @@ deadlines, applies the newest valid command each tick and, like a real drive, di
 itself when the host goes silent. The rules (checks, fault latch, watchdog, statistics)
 and the plant are the drive core's (``xy_stage_sim.drive``), as in the simulated stage;
 this module is the network side only. Start it with ``xystage drive-emulator --port PORT``.
+
+Every packet is authenticated (``auth.py``): it answers a valid HELLO with a WELCOME,
+takes commands only from its current session (``auth.DriveSessions``: a new session begins
+with the first command sealed with a new handshake's key, and starts disabled), drops and
+counts in ``rejected`` anything else (a bad tag, a stranger, a replay), and sends its
+states, sealed, to the current session's host only. ``key`` is the drive's secret (from
+its key file); ``auth.LOOPBACK_KEY`` is the well-known one for an emulator on loopback.
 """
 from __future__ import annotations
 
@@ -14,6 +21,7 @@ import socket
 import time
 
 from stage_contract.runtime import freeze_heap
+from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_sim import drive
 from xy_stage_sim.parameters import AXES
@@ -22,7 +30,7 @@ from xy_stage_sim.parameters import AXES
 class DriveEmulator:
     def __init__(self, stage_values: dict, port: int, host: str = "127.0.0.1",
                  drive_id: str = "xy-emulator", command_timeout: float = 0.2,
-                 max_command_age: int = 100):
+                 max_command_age: int = 100, key: bytes = auth.LOOPBACK_KEY):
         self.values = stage_values
         self.sample_time = stage_values["sample_time"]
         self.period_ns = int(round(self.sample_time * 1e9))
@@ -41,7 +49,7 @@ class DriveEmulator:
         self.poller = select.poll()
         self.poller.register(self.sock, select.POLLIN)
         self.address = self.sock.getsockname()
-        self.host_address = None
+        self.sessions = auth.DriveSessions(key, drive_id)
         self.awaiting_hello = True
         # a real drive switches itself off on a fault and takes no enable until reset
         self.servo = drive.Servo(disable_on_fault=True, enable_in_fault=False)
@@ -54,11 +62,18 @@ class DriveEmulator:
         self.deadline_misses = 0
         self.rejected = 0
         self.late = 0
+        self.handshakes = 0            # WELCOMEs sent (valid HELLOs answered)
+        self.sessions_started = 0
         self.command_tick: int | None = None   # the state the newest applied command answers
         self.answers = drive.AnswerTracker()
         self.events: list[tuple[float, str]] = []     # (drive time [s], what happened)
 
     # ------------------------------------------------------------------ the core's state
+    @property
+    def host_address(self):
+        """Where the states go: the current session's host (None before a session)."""
+        return None if self.sessions.current is None else self.sessions.current.address
+
     @property
     def tick(self) -> int:
         return self.axes.tick
@@ -108,24 +123,34 @@ class DriveEmulator:
                                 f"fault {fault.kind.name}: {fault.text}"))
 
     def on_datagram(self, data: bytes, sender, now_ns: int) -> None:
-        try:
-            cmd = proto.parse_command(data)
-        except proto.ProtocolError:
-            self.rejected += 1
+        """One datagram: a HELLO is answered, a COMMAND of the session applied; anything
+        else is counted in ``rejected`` and changes nothing (nor where the states go)."""
+        if auth.is_handshake(data):
+            self.on_hello(data, sender)
             return
-        if sender != self.host_address:
-            # a new host: a new session, numbered afresh, and the drive starts disabled; it
-            # can enable only after a first packet that does not ask for it (a hello)
+        try:
+            proto.check_format(data, proto.COMMAND)
+            body, new_session = self.sessions.open_command(data, sender)
+        except proto.BAD_PACKET:
+            self.rejected += 1                # malformed, forged, corrupted, a stranger's
+            return
+        cmd = proto.command_of(body)
+        if new_session:
+            # a new session, numbered afresh, and the drive starts disabled; it can enable
+            # only after a first command that does not ask for it
+            self.sessions_started += 1
             if self.enabled:
-                self.events.append((self.tick * self.sample_time, f"new host {sender}: disabled"))
+                self.events.append((self.tick * self.sample_time,
+                                    f"new session from {sender}: disabled"))
             self.enabled = False
             self.command_sequence = 0
             self.awaiting_hello = True
-        elif cmd.sequence <= self.command_sequence:
-            self.rejected += 1                          # repeated or older: never applied
+        try:
+            self.sessions.current.accept_sequence(cmd.sequence)
+        except auth.AuthError:
+            self.rejected += 1                # repeated or older: a replay, never applied
             return
         self.command_sequence = cmd.sequence
-        self.host_address = sender
         if cmd.flags & proto.ENABLE and cmd.tick + self.max_command_age < self.tick:
             self.rejected += 1                          # late: answers a state long gone
             self.late += 1
@@ -156,6 +181,20 @@ class DriveEmulator:
         self.current = current
         self.command_tick = cmd.tick
 
+    def on_hello(self, data: bytes, sender) -> None:
+        """Answer a valid HELLO with a WELCOME; the session stays as it is until the first
+        command sealed with the new session key (``auth.DriveSessions``)."""
+        try:
+            welcome = self.sessions.on_hello(data, sender)
+        except auth.AuthError:
+            self.rejected += 1                # another key, or not a HELLO (a WELCOME)
+            return
+        self.handshakes += 1
+        try:
+            self.sock.sendto(welcome, sender)
+        except OSError:
+            pass
+
     def drain(self) -> None:
         """Handle every command that has arrived (the newest valid one is applied next)."""
         while self.poller.poll(0):     # ~2 us when empty; a recv that raises costs ~10 us
@@ -182,14 +221,15 @@ class DriveEmulator:
             self.set_fault(violation)
 
     def send_state(self) -> None:
-        if self.host_address is None:
+        session = self.sessions.current
+        if session is None:
             return
         self.sequence += 1
         flags = (proto.ENABLED if self.enabled else 0) | \
             (proto.FAULT if self.servo.fault is not None else 0)
         current = [self.axes.carried_current(a, self.applied[i]) for i, a in enumerate(AXES)]
         packet = proto.build_state(
-            sequence=self.sequence, tick=self.tick, drive_id=self.drive_id, flags=flags,
+            session.sealer, sequence=self.sequence, tick=self.tick, drive_id=self.drive_id, flags=flags,
             fault=int(self.fault), command_sequence=self.command_sequence,
             round_trip_us=int(self.round_trips_us[-1]) if self.round_trips_us else 0,
             deadline_misses=self.deadline_misses, rejected=self.rejected,
@@ -199,7 +239,7 @@ class DriveEmulator:
         self.sent_ns[self.tick] = now
         self.sent_ns.pop(self.tick - 1000, None)
         try:
-            self.sock.sendto(packet, self.host_address)
+            self.sock.sendto(packet, session.address)
         except OSError:
             pass
 
@@ -237,6 +277,7 @@ class DriveEmulator:
         return {"ticks": self.tick, "deadline_misses": self.deadline_misses,
                 "deadline_miss_rate": self.deadline_misses / max(self.tick, 1),
                 "rejected_packets": self.rejected, "late_commands": self.late,
+                "handshakes": self.handshakes, "sessions": self.sessions_started,
                 "enabled_ticks": self.active_ticks, "stale_ticks": self.stale_ticks,
                 "stale_tick_rate": self.answers.stale_rate,
                 "round_trip_p50_us": p50, "round_trip_p99_us": p99,
