@@ -14,6 +14,7 @@ from sensor_msgs.msg import JointState
 from stage_contract import topics
 from stage_contract.ros import STATE_QOS
 from stage_interfaces.msg import AxisCommand
+from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_drive.bridge_node import DriveBridgeNode
 
@@ -21,22 +22,42 @@ from support.ros_harness import Harness
 
 
 class FakeDrive:
-    """The drive end: sends the states a test asks for, numbered like a drive does."""
+    """The drive end: answers the bridge's HELLO, then sends the states a test asks for,
+    numbered and sealed like a drive does."""
 
-    def __init__(self):
+    def __init__(self, key=auth.LOOPBACK_KEY):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(2.0)
         self.address = self.sock.getsockname()
+        self.sessions = auth.DriveSessions(key, "xy-emulator")
         self.sequence = 0
+
+    def receive(self):
+        """The next datagram from the bridge: a HELLO is answered, a command opened."""
+        data, sender = self.sock.recvfrom(2048)
+        if auth.is_handshake(data):
+            self.sock.sendto(self.sessions.on_hello(data, sender), sender)
+            return "hello"
+        body, new_session = self.sessions.open_command(data, sender)
+        return "new session" if new_session else proto.command_of(body)
+
+    def accept(self, harness, bridge):
+        """The handshake: the bridge's HELLO answered, its WELCOME read, its first command
+        opens the session."""
+        assert self.receive() == "hello"
+        assert harness.spin_until(lambda: bridge.session.established)
+        while self.receive() == "hello":           # a HELLO said again meanwhile
+            pass
+        assert self.sessions.current.key == bridge.session.session_key
 
     def send_states(self, bridge, ticks, drive_id="xy-emulator"):
         for tick in ticks:
             self.sequence += 1
-            self.sock.sendto(proto.build_state(
+            self.sock.sendto(*self.sessions.seal_state(proto.state_body(
                 sequence=self.sequence, tick=tick, drive_id=drive_id, flags=proto.ENABLED,
                 fault=0, command_sequence=0, round_trip_us=0, deadline_misses=0, rejected=0,
-                position=[tick * 1e-6, 0.0], velocity=[0.0, 0.0], current=[0.0, 0.0]),
-                bridge.sock.getsockname())
+                position=[tick * 1e-6, 0.0], velocity=[0.0, 0.0], current=[0.0, 0.0])))
 
 
 @pytest.fixture
@@ -46,6 +67,7 @@ def rig():
     bridge = harness.add(DriveBridgeNode, {
         "drive_address": f"udp://127.0.0.1:{drive.address[1]}",
         "expected_drive_id": "xy-emulator", "following_error_limit": 0.0})
+    drive.accept(harness, bridge)
     seen = []
     listener = harness.node("listener")
     listener.create_subscription(JointState, topics.JOINT_STATES, seen.append, STATE_QOS)
@@ -175,3 +197,133 @@ def test_stale_and_foreign_states_are_not_published(rig):
     harness.spin_until(lambda: len(seen) > 1, timeout=0.3)
     assert ticks_of(bridge, seen) == [21]
     assert "wrong drive" in bridge.fault
+
+
+# --- the authenticated link ------------------------------------------------------------------
+
+def test_states_not_sealed_for_the_session_are_dropped(rig):
+    harness, drive, bridge, seen = rig
+    drive.send_states(bridge, [40])
+    serve(bridge)
+    body = proto.state_body(sequence=drive.sequence + 1, tick=41, drive_id="xy-emulator",
+                            flags=proto.ENABLED, fault=0, command_sequence=0, round_trip_us=0,
+                            deadline_misses=0, rejected=0, position=[0.5, 0.5],
+                            velocity=[0.0, 0.0], current=[0.0, 0.0])
+    target = bridge.sock.getsockname()
+    for key in (auth.LOOPBACK_KEY, bytes(range(32))):      # the long-term key, another key
+        drive.sock.sendto(auth.seal(key, body), target)
+    drive.sock.sendto(proto.state_body(**{**dict(sequence=99, tick=42, drive_id="xy-emulator",
+                                                  flags=0, fault=0, command_sequence=0,
+                                                  round_trip_us=0, deadline_misses=0, rejected=0,
+                                                  position=[0.5, 0.5], velocity=[0.0, 0.0],
+                                                  current=[0.0, 0.0])}) + bytes(32), target)
+    time.sleep(0.002)
+    bridge.service()
+    assert bridge.stats.bad_packets == 3 and bridge.drive_tick == 40
+    drive.send_states(bridge, [43])
+    serve(bridge)
+    harness.spin_until(lambda: len(seen) >= 2, timeout=1.0)
+    assert ticks_of(bridge, seen) == [40, 43] and seen[-1].position[0] == pytest.approx(43e-6)
+
+
+def test_a_new_session_after_silence_and_the_old_sessions_states_fail(rig):
+    harness, drive, bridge, seen = rig
+    drive.send_states(bridge, [100, 101])
+    serve(bridge)
+    old_key = bridge.session.session_key
+    hellos = bridge.stats.hellos_sent
+    time.sleep(bridge.params["state_timeout"] + 0.05)      # the drive silent: HELLO again
+    assert harness.spin_until(lambda: bridge.stats.hellos_sent > hellos, timeout=1.0)
+    assert "drive silent" in bridge.fault
+    assert drive.receive() == "hello"
+    recorded = drive.sessions.seal_state(proto.state_body(
+        sequence=drive.sequence + 1, tick=102, drive_id="xy-emulator", flags=0, fault=0,
+        command_sequence=0, round_trip_us=0, deadline_misses=0, rejected=0,
+        position=[0.0, 0.0], velocity=[0.0, 0.0], current=[0.0, 0.0]))   # the old session's
+    assert harness.spin_until(lambda: bridge.session.session_key != old_key, timeout=1.0)
+    while drive.receive() != "new session":      # old keep-alives, then the new session's
+        pass                                      # first command
+    assert drive.sessions.current.key == bridge.session.session_key
+    drive.sock.sendto(*recorded)
+    time.sleep(0.002)
+    bridge.service()
+    assert bridge.stats.bad_packets == 1 and bridge.stats.sessions == 2
+    drive.sequence = 0                            # a restarted drive: numbering, clock anew
+    drive.send_states(bridge, [3])
+    serve(bridge)
+    assert bridge.stats.drive_restarts == 1 and bridge.state_sequence == 1
+    assert bridge.drive_tick == 3
+
+
+def fresh_bridge(harness, drive, **params):
+    return harness.add(DriveBridgeNode, {
+        "drive_address": f"udp://127.0.0.1:{drive.address[1]}",
+        "expected_drive_id": "xy-emulator", "following_error_limit": 0.0, **params})
+
+
+def test_hello_is_said_again_until_it_is_answered_and_a_wrong_drive_faults():
+    harness = Harness()
+    drive = FakeDrive()
+    drive.sessions.drive_id = "the-lab-x-axis"
+    try:
+        bridge = fresh_bridge(harness, drive)
+        assert drive.receive() == "hello"          # not answered yet ...
+        harness.spin_until(lambda: False, timeout=0.35)
+        drive.sock.settimeout(0.05)
+        hellos = 0
+        try:
+            while True:
+                data, sender = drive.sock.recvfrom(2048)
+                hellos += auth.is_handshake(data)
+        except socket.timeout:
+            pass
+        assert 2 <= hellos <= 5                    # ... said again every 0.1 s
+        drive.sock.settimeout(2.0)
+        hello_sender = sender
+        drive.sock.sendto(drive.sessions.on_hello(bridge.last_hello, hello_sender), hello_sender)
+        assert harness.spin_until(lambda: "wrong drive" in bridge.fault, timeout=2.0)
+        assert "it reports 'the-lab-x-axis', expected 'xy-emulator'" in bridge.fault
+        assert not bridge.session.established
+    finally:
+        harness.close()
+        drive.sock.close()
+
+
+def test_a_key_mismatch_refuses_the_enable_with_the_reason(tmp_path):
+    harness = Harness()
+    drive = FakeDrive(key=bytes(range(1, 33)))     # the drive's secret; the bridge has none
+    try:
+        bridge = fresh_bridge(harness, drive)
+        with pytest.raises(auth.AuthError):         # the drive cannot authenticate its HELLO
+            drive.receive()
+        from std_srvs.srv import SetBool
+        client = harness.node("client").create_client(SetBool, topics.ENABLE_SERVICE)
+        answer = harness.call(client, SetBool.Request(data=True))
+        assert not answer.success and not bridge.enabled
+        assert "no answer to" in answer.message and "another key than the loopback key" \
+            in answer.message
+    finally:
+        harness.close()
+        drive.sock.close()
+
+
+@pytest.mark.parametrize("mode, text, message", [
+    (0o644, "11" * 32, "accessible by group or others"),
+    (0o600, "not a key", "64 hex digits"),
+    (None, None, "no such key file")])
+def test_a_bad_key_file_refuses_to_start(tmp_path, mode, text, message):
+    import rclpy
+    from rclpy.parameter import Parameter
+    path = tmp_path / "drive.key"
+    if text is not None:
+        path.write_text(text)
+        path.chmod(mode)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ValueError, match=message):
+            DriveBridgeNode(context=context, parameter_overrides=[
+                Parameter("expected_drive_id", value="xy-emulator"),
+                Parameter("key_file", value=str(path))])
+    finally:
+        rclpy.shutdown(context=context)
