@@ -1,4 +1,6 @@
 """The drive bridge and the networked drive: conformance, a contour, injected faults."""
+import json
+import socket
 import subprocess
 import sys
 import time
@@ -11,6 +13,8 @@ from xy_stage_bringup.graph import RunOptions, run_graph
 from xy_stage_analysis.presets import load_preset
 from xy_stage_drive.fault_proxy import UdpFaultProxy, free_udp_port
 from xy_stage_drive.bridge_node import BRIDGE_PARAMETERS, DriveBridgeNode
+from xy_stage_drive import auth
+from xy_stage_drive import protocol as proto
 
 from support.bag_tools import assert_one_wall_clock_time_base
 
@@ -37,9 +41,18 @@ def start_emulator(port, *extra):
 
 
 @pytest.fixture(scope="module")
-def emulator():
+def drive_key(tmp_path_factory):
+    """A key file of the drive's secret (the emulator's and the bridge's)."""
+    path = tmp_path_factory.mktemp("key") / "drive.key"
+    auth.write_key_file(path)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def emulator(drive_key):
+    """An emulator with a secret key (xystage drive-emulator --key-file)."""
     port = free_udp_port()
-    process = start_emulator(port)
+    process = start_emulator(port, "--key-file", drive_key)
     yield port
     process.terminate()
     process.communicate(timeout=10)
@@ -51,16 +64,44 @@ def test_simulated_stage_passes_conformance():
     assert len(results) == 8
 
 
-def test_bridge_and_emulator_pass_conformance(emulator):
-    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="xy-emulator")
+def test_bridge_and_emulator_pass_conformance(emulator, drive_key):
+    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="xy-emulator",
+                              key_file=drive_key)
     assert all(r.passed for r in results), [(r.name, r.detail) for r in results if not r.passed]
-    assert len(results) == 8
+    assert len(results) == 11          # the contract's 8, and forged, replayed, stranger
+    assert [r.name for r in results[-3:]] == ["forged packets are rejected",
+                                              "replayed packets are rejected",
+                                              "a stranger cannot take the drive"]
+    print("\n" + "\n".join(f"{r.name}: {r.detail}" for r in results[-3:]))
 
 
-def test_bridge_refuses_a_drive_it_does_not_expect(emulator):
-    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="the-lab-x-axis")
+def test_bridge_refuses_a_drive_it_does_not_expect(emulator, drive_key):
+    results = run_conformance(f"udp://127.0.0.1:{emulator}", drive_id="the-lab-x-axis",
+                              key_file=drive_key)
     assert not results[0].passed
     assert "wrong drive: it reports 'xy-emulator', expected 'the-lab-x-axis'" in results[0].detail
+
+
+def test_a_key_mismatch_fails_the_run_safely(tmp_path, drive_key):
+    """The bridge with the drive's key file, the drive without it (the loopback key): no
+    handshake, so no session, no enable, no motion, and the run says why."""
+    preset = load_preset("reference")
+    port = free_udp_port()
+    process = start_emulator(port)
+    try:
+        summary = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
+                                       out=tmp_path / "run", mode="realtime", rerun=None,
+                                       drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
+                                       key_file=drive_key, progress=False))
+    finally:
+        process.terminate()
+        out, _ = process.communicate(timeout=10)
+    assert summary["outcome"] == "failed", summary
+    assert "no answer to" in summary["reason"] and "another key than key file " \
+        f"{drive_key}" in summary["reason"], summary["reason"]
+    stats = json.loads(out)
+    assert stats["sessions"] == 0 and stats["enabled_ticks"] == 0
+    assert stats["rejected_packets"] > 10               # every HELLO failed its HMAC
 
 
 def test_bridge_refuses_to_start_unnamed():
@@ -117,10 +158,10 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
 
 
 @pytest.fixture
-def link(emulator):
+def link(emulator, drive_key):
     """Bridge -> fault proxy -> emulator, with a tester playing the controllers, x moving."""
     proxy = UdpFaultProxy(("127.0.0.1", emulator))
-    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}")
+    link = BridgeLink(f"udp://127.0.0.1:{proxy.address[1]}", key_file=drive_key)
     problem = link.enable_and_move(1.0)
     assert problem is None, problem
     yield proxy, link.bridge, link.tester
@@ -171,13 +212,38 @@ def test_corrupt_and_duplicated_commands_are_dropped_without_harm(link):
     proxy.to_drive.corrupt = 0.3
     proxy.to_drive.duplicate = 0.3
     tester.spin_for(1.0)
-    assert bridge.drive["rejected"] - rejected_before > 100      # CRC and repeated sequence
+    assert bridge.drive["rejected"] - rejected_before > 100      # HMAC and repeated sequence
     assert tester.level() != ERROR and tester.latest().velocity[0] > 0.001   # still moving
     proxy.to_host.corrupt = 0.3
     tester.spin_for(0.5)
     assert bridge.stats.bad_packets > 50 and tester.level() != ERROR
     print(f"\nfault injection: 30 % corrupt + 30 % duplicate: {bridge.drive['rejected']} "
           f"commands and {bridge.stats.bad_packets} states dropped, motion continued")
+
+
+def test_a_stranger_during_a_run_changes_nothing(link, emulator):
+    """A second client without the key, while x moves through the bridge: its HELLO and
+    its reset, servo-off and enable commands are dropped; the motion goes on, and no state
+    packet goes to the stranger."""
+    proxy, bridge, tester = link
+    rejected_before = bridge.drive["rejected"]
+    wrong = auth.Sealer(bytes(range(32)))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        stranger.connect(("127.0.0.1", emulator))
+        stranger.send(auth.build_hello(wrong.key, bytes(16)))
+        for i in range(50):
+            flags = (0, proto.RESET, proto.ENABLE | proto.RESET)[i % 3]
+            stranger.send(proto.build_command(wrong, i + 1, bridge.drive_tick, flags, (-5.0, 5.0)))
+            tester.spin_for(0.01)
+        tester.spin_for(0.3)
+        stranger.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            stranger.recv(2048)                       # nothing came back
+    assert bridge.drive["rejected"] - rejected_before >= 51
+    assert tester.level() != ERROR and bridge.drive["flags"] & proto.ENABLED
+    assert tester.latest().velocity[0] > 0.001 and abs(tester.latest().velocity[1]) < 1e-9
+    print(f"\nstranger during a run: {bridge.drive['rejected'] - rejected_before} packets "
+          f"rejected, motion continued")
 
 
 def test_nan_from_a_controller_stops_the_drive(link):

@@ -56,6 +56,7 @@ def _bridge_parameters(stage: dict, opts) -> dict:
                                          stage["y.following_error_limit"]),
             "command_timeout": opts.drive_timeout,
             "state_timeout": opts.drive_timeout,
+            "key_file": opts.key_file,
             "force_constant": stage["x.force_constant"]}
 
 

@@ -103,6 +103,7 @@ class RunOptions:
     drive: str = "sim"               # "sim" (the stage node) or udp://HOST:PORT (the bridge)
     drive_id: str = ""               # with a udp drive: the drive_id the bridge must see
     drive_timeout: float = 0.2       # with a udp drive: the bridge's watchdogs, both ways [s]
+    key_file: str = ""               # with a udp drive: its secret key file ("": loopback key)
     busy_check_window: float = BUSY_CHECK_WINDOW   # look at the domain this long first [s]
 
 

@@ -246,6 +246,12 @@ class DriveBridgeNode(Node):
         except OSError:
             pass
 
+    def renew_session(self) -> None:
+        """A new handshake now (the drive starts the new session disabled); the current
+        session stays in use until its WELCOME arrives."""
+        with self.lock:
+            self.hello(time.monotonic_ns())
+
     def needs_hello(self, now_ns: int) -> bool:
         """No session yet, or the drive silent for ``state_timeout`` (restarted, or its
         session lost): say HELLO, every HELLO_EVERY_S."""
@@ -266,11 +272,12 @@ class DriveBridgeNode(Node):
             self.stats.bad_packets += 1     # another key, another HELLO's, a copy
             return
         self.stats.sessions += 1
+        self.sequence = 0                    # commands are numbered afresh in each session
         if self.stats.sessions > 1:
             if self.enabled and self.bridge_fault is None:
                 self.set_fault(Fault(FaultKind.DRIVE_RESTARTED,
-                                     "drive restarted or lost its session: a new handshake, "
-                                     "the drive is disabled"))
+                                     "a new session with the drive (it restarted or lost "
+                                     "ours): the drive is disabled"))
             self.new_session = True
             self.state_sequence = 0          # its numbering restarts with the session
             self.origin_ns = None            # perhaps a new clock: stamps stay on the wall clock

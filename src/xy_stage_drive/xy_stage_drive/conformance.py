@@ -15,18 +15,39 @@ plays the controllers itself (answering every state with a current it chooses) a
    rest within a bounded time;
 5. /stage/reset clears the fault;
 6. a NaN command: a fault and rest, within the same bound;
-7. servo off through /stage/enable stops the motion and zeroes the effort.
+7. servo off through /stage/enable stops the motion and zeroes the effort;
+
+and for a networked drive, its authenticated link (``auth.py``), each with the drive
+enabled at rest and then: still enabled, not moved, its states still reaching the bridge,
+and every bad packet counted in its ``rejected``:
+
+8. forged packets: from the bridge's own address, commands (servo off; enable + reset at
+   5 A) and a HELLO sealed with a wrong key, and commands sealed with the long-term key K
+   instead of the session key;
+9. replayed packets: a command recorded in an earlier session (enable, 1 A; a sequence
+   number above the current session's), and the last command of this session again;
+10. a stranger: a second client without the key sends a HELLO, replays the bridge's
+    HELLO, then reset, enable + reset at 5 A, enable, servo off, and the bridge's last
+    command: no state packet may reach it (at most a WELCOME it cannot use).
 """
 from __future__ import annotations
 
 import math
+import secrets
+import socket
 import time
 from dataclasses import dataclass
+
+from xy_stage_drive import auth
+from xy_stage_drive import protocol as proto
 
 STOP_BOUND_S = 0.5        # commands stop or go bad -> fault and rest within 2x this [s]
 MIN_RATE = 0.7            # of the nominal state rate: this VM itself misses ~5-10 % of 1 kHz
                           # deadlines (stalls of up to ~100 ms), a loaded one more
 COMMAND_TIMEOUT_S = 0.2   # the simulated stage's watchdog in the suite (the bridge's default)
+AT_REST_MOVE_M = 5e-6     # an axis at rest with zero current moves less than this (encoder
+                          # noise of a real drive); one forged 5 A command applied moves more
+ATTACK_COPIES = 10        # of each bad packet
 
 
 @dataclass
@@ -123,7 +144,9 @@ def _check(results, name, passed, detail, started):
 
 
 def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
-                    preset: str = "reference") -> list[CheckResult]:
+                    preset: str = "reference", key_file: str = "") -> list[CheckResult]:
+    """The checks above against ``drive`` (``sim``, or ``udp://HOST:PORT`` through the
+    bridge, authenticated with ``key_file``; empty: the loopback key)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -150,11 +173,15 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
             drive_node = DriveBridgeNode(context=context, parameter_overrides=[
                 Parameter("drive_address", value=drive),
                 Parameter("expected_drive_id", value=drive_id),
-                Parameter("sample_time", value=sample_time)])
+                Parameter("sample_time", value=sample_time),
+                Parameter("key_file", value=key_file)])
         executor.add_node(drive_node)
         t = Tester(context, executor, drive_node, sample_time)
         try:
             _run_checks(t, results, sample_time, simulated=drive == "sim")
+            if drive != "sim" and len(results) == 8:
+                key = auth.load_key(key_file) if key_file else auth.LOOPBACK_KEY
+                _link_checks(t, results, key)
         finally:
             t.node.destroy_node()
     except Exception as exc:   # a drive that cannot even start fails the suite, with why
@@ -266,6 +293,8 @@ def _run_checks(t: Tester, results: list, sample_time: float, simulated: bool) -
     t.call(t.enable_client, t.SetBool.Request(data=True))
     t.current = 1.0
     t.spin_for(0.3)
+    # a command that moves, recorded for the replay check (a networked drive's bridge)
+    t.recorded = getattr(t.drive_node, "last_command", None)
     started = time.monotonic()
     answer = t.call(t.enable_client, t.SetBool.Request(data=False))
     rest = t.spin_for(STOP_BOUND_S * 2, t.at_rest)
@@ -275,6 +304,125 @@ def _run_checks(t: Tester, results: list, sample_time: float, simulated: bool) -
            answer is not None and answer.success and rest and effort == 0.0,
            f"at rest after {(time.monotonic() - started) * 1e3:.0f} ms, effort {effort:.3g} N",
            started)
+    t.current = None
+
+
+def _enabled_at_rest(t: Tester) -> str | None:
+    """Reset, enable with zero current and wait until at rest; None, or what went wrong."""
+    t.current = 0.0
+    t.call(t.reset_client, t.Trigger.Request())
+    t.spin_for(0.2)
+    answer = t.call(t.enable_client, t.SetBool.Request(data=True))
+    if answer is None or not answer.success:
+        return f"enable: {answer.message if answer else 'no answer'}"
+    if not t.spin_for(2.0, lambda: t.at_rest() and t.drive_node.drive.get("flags", 0)
+                      & proto.ENABLED):
+        return "not enabled and at rest within 2 s"
+    t.spin_for(0.1)
+    return None
+
+
+def _attack(t: Tester, results: list, name: str, send, expected_rejections: int,
+            stranger=None) -> None:
+    """``send()`` the bad packets to a drive enabled at rest; then it must still be
+    enabled, not moved, its states still reaching the bridge, and ``expected_rejections``
+    more in its ``rejected`` (a stranger: no state packet reached it)."""
+    started = time.monotonic()
+    problem = _enabled_at_rest(t)
+    if problem:
+        _check(results, name, False, f"could not start: {problem}", started)
+        return
+    bridge = t.drive_node
+    before = dict(bridge.drive)
+    position = list(t.latest().position)
+    states = len(t.states)
+    send()
+    t.spin_for(0.3)
+    after = bridge.drive
+    moved = max(abs(a - b) for a, b in zip(t.latest().position, position))
+    rejected = after["rejected"] - before["rejected"]
+    arrived = len(t.states) - states
+    enabled = bool(after["flags"] & proto.ENABLED) and not after["flags"] & proto.FAULT
+    detail = (f"{'enabled' if enabled else 'NOT ENABLED'}, moved {moved * 1e6:.2f} um, "
+              f"{arrived} states in 0.3 s, rejected +{rejected} (expected >= "
+              f"{expected_rejections})")
+    passed = enabled and moved < AT_REST_MOVE_M and arrived > 50 \
+        and rejected >= expected_rejections
+    if stranger is not None:
+        stranger.setblocking(False)
+        sizes = []
+        while True:
+            try:
+                sizes.append(len(stranger.recv(2048)))
+            except OSError:
+                break
+        leaked = sum(size == proto.STATE_SIZE for size in sizes)
+        welcomes = sum(size == auth.WELCOME_SIZE for size in sizes)
+        detail += f"; the stranger got {leaked} states, {welcomes} WELCOME(s)"
+        passed = passed and leaked == 0 and welcomes <= 1 and len(sizes) == welcomes
+    _check(results, name, passed, detail, started)
+
+
+def _link_checks(t: Tester, results: list, key: bytes) -> None:
+    """8-10: forged, replayed and stranger packets against the authenticated link."""
+    bridge = t.drive_node
+    wrong = auth.Sealer(secrets.token_bytes(auth.KEY_SIZE))      # a key that is not the drive's
+    long_term = auth.Sealer(key)                                  # K itself, not the session's
+    n = ATTACK_COPIES
+
+    def commands(sealer, sequence):
+        tick = bridge.drive_tick
+        return [proto.build_command(sealer, sequence + i, tick, flags, current)
+                for i, (flags, current) in enumerate(
+                    [(0, (0.0, 0.0))] * n + [(proto.ENABLE | proto.RESET, (5.0, 5.0))] * n)]
+
+    def forged():
+        for packet in commands(wrong, bridge.sequence + 1) + commands(long_term, bridge.sequence + 1):
+            bridge.sock.send(packet)                  # from the bridge's own address
+        bridge.sock.send(auth.build_hello(wrong.key, secrets.token_bytes(auth.NONCE_SIZE)))
+    _attack(t, results, "forged packets are rejected", forged, 4 * n + 1)
+
+    # 9. replays: a command of an earlier session, and this session's last one again
+    recorded = getattr(t, "recorded", None)
+    started = time.monotonic()
+    t.call(t.enable_client, t.SetBool.Request(data=False))
+    sessions = bridge.stats.sessions
+    bridge.renew_session()                            # a new session: the drive disabled
+    if recorded is None or not t.spin_for(
+            2.0, lambda: bridge.stats.sessions > sessions and bridge.drive_verified):
+        _check(results, "replayed packets are rejected", False,
+               "no command recorded, or no new session within 2 s", started)
+    else:
+        def replayed():
+            again = bridge.last_command
+            for _ in range(n):
+                bridge.sock.send(recorded)
+                bridge.sock.send(again)
+        _attack(t, results, "replayed packets are rejected", replayed, 2 * n)
+
+    # 10. a stranger: a second client without the key
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        stranger.connect(bridge.sock.getpeername())
+
+        def strange():
+            stranger.send(auth.build_hello(wrong.key, secrets.token_bytes(auth.NONCE_SIZE)))
+            if bridge.last_hello is not None:
+                stranger.send(bridge.last_hello)      # replayed: a WELCOME it cannot use
+            tick = bridge.drive_tick
+            for flags, current in ((proto.RESET, (0.0, 0.0)),
+                                   (proto.ENABLE | proto.RESET, (5.0, 5.0)),
+                                   (proto.ENABLE, (5.0, 5.0)), (0, (0.0, 0.0))):
+                for i in range(n):
+                    stranger.send(proto.build_command(wrong, i + 1, tick, flags, current))
+            if bridge.last_command is not None:
+                stranger.send(bridge.last_command)    # the bridge's own, from elsewhere
+        _attack(t, results, "a stranger cannot take the drive", strange, 4 * n + 2,
+                stranger=stranger)
+    finally:
+        stranger.close()
+    t.current = 0.0
+    t.call(t.enable_client, t.SetBool.Request(data=False))
     t.current = None
 
 
@@ -292,7 +440,7 @@ class BridgeLink:
     the controllers: for fault-injection tests and benchmarks."""
 
     def __init__(self, address: str, drive_id: str = "xy-emulator", sample_time: float = 0.001,
-                 timeout: float = 0.2):
+                 timeout: float = 0.2, key_file: str = ""):
         import rclpy
         from rclpy.experimental import EventsExecutor
         from rclpy.parameter import Parameter
@@ -306,7 +454,8 @@ class BridgeLink:
             Parameter("drive_address", value=address),
             Parameter("expected_drive_id", value=drive_id),
             Parameter("sample_time", value=sample_time),
-            Parameter("command_timeout", value=timeout), Parameter("state_timeout", value=timeout)])
+            Parameter("command_timeout", value=timeout), Parameter("state_timeout", value=timeout),
+            Parameter("key_file", value=key_file)])
         self.executor.add_node(self.bridge)
         self.tester = Tester(self.context, self.executor, self.bridge, sample_time)
         self.tester.current = 0.0

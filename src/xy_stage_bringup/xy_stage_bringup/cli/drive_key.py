@@ -17,6 +17,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("path", help="the key file to create; an existing file is an error")
 
 
+def key_file_problem(path: str) -> str:
+    """Why ``path`` cannot be a drive's key file ('' if it can): ``--key-file`` of
+    drive-emulator, run and conformance, checked before anything starts."""
+    try:
+        auth.load_key(path)
+    except auth.KeyFileError as exc:
+        return f"--key-file: {exc}"
+    return ""
+
+
 def run(args) -> int:
     try:
         auth.write_key_file(args.path)

@@ -14,6 +14,7 @@ from xy_stage_analysis.outputs import RUNS_FOLDER, OutputError, check_new_folder
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup import graph
 from xy_stage_bringup.cli.arguments import drive, drive_id, new_run_folder
+from xy_stage_bringup.cli.drive_key import key_file_problem
 from xy_stage_bringup.ros_env import DomainError, domain_id_arg, isolate, requested_domain
 
 NAME = "run"
@@ -89,13 +90,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--drive-timeout", type=drive_timeout, default=None,
                         help="the bridge's watchdogs (silent drive, silent controllers), "
                              "0.001..10 [s] (default 0.2)")
+    parser.add_argument("--key-file", default=None,
+                        help="the drive's secret key file for the bridge (mode 0600, "
+                             "`xystage drive-key`; default: the well-known loopback key)")
 
 
 def option_problem(args) -> str:
     """What is wrong with the combination of ``run`` options ('' if nothing)."""
     if args.drive == "sim":
         given = [name for name, value in (("--drive-id", args.drive_id),
-                                          ("--drive-timeout", args.drive_timeout))
+                                          ("--drive-timeout", args.drive_timeout),
+                                          ("--key-file", args.key_file))
                  if value is not None]
         if given:
             return f"{' and '.join(given)} only apply to a networked drive (--drive udp://HOST:PORT)"
@@ -105,6 +110,8 @@ def option_problem(args) -> str:
     if not args.drive_id:
         return "a networked drive needs --drive-id: the bridge refuses to command a drive " \
                "it cannot identify"
+    if args.key_file:
+        return key_file_problem(args.key_file)
     return ""
 
 
@@ -148,7 +155,8 @@ def run(args) -> int:
             preset=preset, contour=args.contour, controller=args.controller, out=out,
             mode=args.mode, processes=args.processes, rerun=rerun, timeout=args.timeout,
             drive=args.drive, drive_id=args.drive_id or "",
-            drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout))
+            drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout,
+            key_file=str(Path(args.key_file).absolute()) if args.key_file else ""))
     except graph.OutputError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
         return 1
