@@ -203,3 +203,37 @@ def test_handshake_packets_are_recognised_by_their_header(key):
         auth.parse_hello(key, b"XYD2\x04" + b"\x00" * 48)
     with pytest.raises(ValueError, match="longer than 16"):
         auth.build_welcome(key, b"a" * 16, b"b" * 16, "a-very-long-drive-name")
+
+
+@pytest.mark.parametrize("size", [1, 16, 32, 63, 64, 65, 200])
+def test_the_sealer_is_hmac_sha256_for_any_key_and_body(size):
+    import random
+    rng = random.Random(size)
+    key = bytes(rng.randrange(256) for _ in range(size))
+    sealer = auth.Sealer(key)
+    for length in (0, 1, 34, 55, 56, 64, 99, 1000):
+        body = bytes(rng.randrange(256) for _ in range(length))
+        assert sealer.tag(body) == hmac.new(key, body, hashlib.sha256).digest()
+        assert sealer.seal(body) == auth.seal(key, body)
+        assert sealer.unseal(auth.seal(key, body + b"x")) == body + b"x"
+    assert sealer.tag(b"again") == sealer.tag(b"again")           # the pads are not consumed
+    with pytest.raises(auth.AuthError):
+        sealer.unseal(auth.seal(key + b"!", b"another key"))
+
+
+def test_a_wrong_drive_or_a_repeated_welcome_opens_no_session(key):
+    drive = auth.DriveSessions(key, "the-lab-x-axis", nonce=counter_nonces(0))
+    host = auth.HostSession(key, nonce=counter_nonces(1000))
+    welcome = drive.on_hello(host.hello(), HOST)
+    with pytest.raises(auth.WrongDrive, match="it reports 'the-lab-x-axis', expected 'xy-emu"):
+        host.on_welcome(welcome, expected_drive_id="xy-emulator")
+    assert not host.established and host.sealer is None
+    assert host.on_welcome(welcome, expected_drive_id="the-lab-x-axis") == "the-lab-x-axis"
+    first = host.session_key
+    with pytest.raises(auth.AuthError, match="repeated"):
+        host.on_welcome(welcome)
+    assert host.session_key == first
+    host.hello()                                   # a new handshake keeps the session ...
+    assert host.session_key == first and host.established
+    with pytest.raises(auth.AuthError):            # ... and refuses the old WELCOME
+        host.on_welcome(welcome)

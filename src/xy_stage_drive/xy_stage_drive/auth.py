@@ -28,9 +28,9 @@ Handshake (two datagrams, both sealed with the long-term key K)
 Seal
     ``seal(key, body) = body || HMAC-SHA256(key, body)`` (32 bytes), checked with
     ``hmac.compare_digest``. It replaces the CRC-32 of the unauthenticated protocol: it
-    detects corruption as well. On the 1 kHz path a ``Sealer`` holds the key's HMAC state
-    (the hashed inner and outer pads) once, and each packet costs a copy of it and one
-    update (~1.4 us instead of ~2.0 us for ``hmac.digest``, which derives the pads anew).
+    detects corruption as well. On the 1 kHz path a ``Sealer`` hashes the key's inner and
+    outer pads once, and each packet costs ~0.9 us instead of ~2 us for ``hmac.digest``,
+    which hashes them anew.
 
 Without a key file the link uses ``LOOPBACK_KEY``, a well-known key: the same packets and
 handshake, no secret. It is meant for an emulator on this machine; the emulator refuses a
@@ -121,17 +121,29 @@ def unseal(key: bytes, data: bytes) -> bytes:
 
 class Sealer:
     """``seal``/``unseal`` under one key, its HMAC state computed once: what every STATE and
-    COMMAND of a session goes through."""
-    __slots__ = ("key", "_mac")
+    COMMAND of a session goes through.
+
+    HMAC-SHA256 as RFC 2104 defines it, H((K ^ opad) || H((K ^ ipad) || body)), with the two
+    padded key blocks hashed once here: a packet then costs two copies of a SHA-256 state,
+    two updates and two digests (~0.9 us), where ``hmac.digest`` hashes the pads anew every
+    time (~2 us) and a copied ``hmac.HMAC`` costs ~1.5 us. The tests check it against
+    ``hmac``."""
+    __slots__ = ("key", "_inner", "_outer")
+    BLOCK = 64                          # SHA-256's block size [bytes]
 
     def __init__(self, key: bytes):
         self.key = key
-        self._mac = hmac.new(key, digestmod=hashlib.sha256)
+        block = hashlib.sha256(key).digest() if len(key) > self.BLOCK else key
+        block = block.ljust(self.BLOCK, b"\0")
+        self._inner = hashlib.sha256(bytes(b ^ 0x36 for b in block))
+        self._outer = hashlib.sha256(bytes(b ^ 0x5C for b in block))
 
     def tag(self, body) -> bytes:
-        mac = self._mac.copy()
-        mac.update(body)
-        return mac.digest()
+        inner = self._inner.copy()
+        inner.update(body)
+        outer = self._outer.copy()
+        outer.update(inner.digest())
+        return outer.digest()
 
     def seal(self, body: bytes) -> bytes:
         return body + self.tag(body)

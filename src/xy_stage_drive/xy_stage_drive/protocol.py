@@ -40,9 +40,9 @@ as a fault (BAD_COMMAND).
 
 The ``construct`` structs below are the declaration of the wire format (build and parse
 them with ``key=Ks``). Packets are built and parsed on the 1 kHz path by precompiled
-``struct`` codecs of the same layout and a ``Sealer`` (about 2 us for the layout and 1.4 us
-for the tag a packet, instead of 30-60 us with construct, which on a 2-core machine is a
-tenth of the tick budget at both ends); the tests check that both agree byte for byte.
+``struct`` codecs of the same layout and the session's ``Sealer`` (1.5-3 us a packet, the
+tag ~1 us of it, instead of 30-60 us with construct, which on a 2-core machine is a tenth of
+the tick budget at both ends); the tests check that both agree byte for byte.
 """
 from __future__ import annotations
 
