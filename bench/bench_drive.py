@@ -15,7 +15,9 @@
    counts answers that came after the deadline), ATE; then a table of the ratios bridge /
    simulated stage and the targets.
 2. Fault injection through a UDP proxy (bridge <-> proxy <-> emulator), each fault from
-   steady motion: the time until an ERROR on /diagnostics and both axes at rest.
+   steady motion: the time until an ERROR on /diagnostics and both axes at rest; and the
+   authenticated link: a key mismatch (no session, never enabled) and a stranger without
+   the key during motion (nothing changes).
 """
 from __future__ import annotations
 
@@ -171,10 +173,15 @@ def fault_injection() -> list[str]:
         ("NaN from a controller", lambda p, t, b: setattr(t, "current", float("nan"))),
         ("controllers silent (killed)", lambda p, t, b: setattr(t, "current", None)),
         ("bridge killed", None),
+        ("stranger during motion", stranger_packets),
+        ("key mismatch", None),
     ]
     values = dict(load_preset("reference").nodes["/stage"])
     lines = []
     for name, inject in cases:
+        if name == "key mismatch":       # the drive has a secret, the bridge the loopback key
+            lines.append(f"{name:<28}: {key_mismatch(values)}")
+            continue
         emu = DriveEmulator(values, port=0)
         stop = threading.Event()
         thread = threading.Thread(target=emu.run, kwargs=dict(stop=stop.is_set), daemon=True)
@@ -199,6 +206,13 @@ def fault_injection() -> list[str]:
                              f"(its timeout {emu.timeout_ns / 1e6:.0f} ms), at rest: {rest}")
             else:
                 lines.append(f"{name:<28}: the drive did NOT disable itself")
+        elif name == "stranger during motion":
+            rejected = bridge.drive["rejected"]
+            inject(proxy, tester, bridge)
+            tester.spin_for(1.0)
+            moving = tester.latest().velocity[0] > 0.001 and tester.level() != 2
+            lines.append(f"{name:<28}: {bridge.drive['rejected'] - rejected} packets rejected, "
+                         f"{'motion continued, no fault' if moving else 'MOTION CHANGED'}")
         elif name == "drive's state lost":
             inject(proxy, tester, bridge)
             faulted = tester.spin_for(3.0, lambda: tester.level() == 2)
@@ -225,6 +239,48 @@ def fault_injection() -> list[str]:
         thread.join(timeout=2)
         emu.close()
     return lines
+
+
+def stranger_packets(proxy, tester, bridge) -> None:
+    """A second client without the key: a HELLO, then reset, servo off and enable at 5 A,
+    straight to the drive (past the proxy)."""
+    import socket
+
+    from xy_stage_drive import auth
+    from xy_stage_drive import protocol as proto
+    wrong = auth.Sealer(os.urandom(auth.KEY_SIZE))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        stranger.connect(proxy.drive)
+        stranger.send(auth.build_hello(wrong.key, os.urandom(auth.NONCE_SIZE)))
+        for i in range(60):
+            flags = (proto.RESET, 0, proto.ENABLE | proto.RESET)[i % 3]
+            stranger.send(proto.build_command(wrong, i + 1, bridge.drive_tick, flags, (5.0, 5.0)))
+            tester.spin_for(0.005)
+
+
+def key_mismatch(values: dict) -> str:
+    """The drive with a secret key, the bridge without it: what the bridge and drive do."""
+    from xy_stage_drive.conformance import BridgeLink
+    from xy_stage_drive.emulator import DriveEmulator
+    emu = DriveEmulator(values, port=0, key=os.urandom(32))
+    stop = threading.Event()
+    thread = threading.Thread(target=emu.run, kwargs=dict(stop=stop.is_set), daemon=True)
+    thread.start()
+    link = BridgeLink(f"udp://127.0.0.1:{emu.address[1]}")
+    try:
+        started = time.monotonic()
+        problem = link.enable_and_move(1.0, timeout=2.0)
+        answer = link.tester.call(link.tester.enable_client,
+                                  link.tester.SetBool.Request(data=True), timeout=1.0)
+        return (f"{problem or 'MOVED'} after {time.monotonic() - started:.1f} s; enable: "
+                f"{answer.message if answer else 'no answer'}; drive sessions "
+                f"{emu.sessions_started}, enabled ticks {emu.active_ticks}, rejected "
+                f"{emu.rejected}")
+    finally:
+        link.close()
+        stop.set()
+        thread.join(timeout=2)
+        emu.close()
 
 
 def main() -> None:

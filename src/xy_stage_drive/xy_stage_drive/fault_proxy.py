@@ -1,5 +1,8 @@
 """A UDP proxy that injects faults between a drive bridge and a drive (for tests and the
 fault benchmark; loopback only): drop, delay, duplicate or corrupt datagrams, per direction.
+
+It forwards the handshake like any datagram. A corrupted packet fails its HMAC at the
+receiver, a duplicated one its sequence check; both are dropped and counted there.
 """
 from __future__ import annotations
 
