@@ -160,7 +160,7 @@ def test_a_welcome_for_another_handshake_is_refused(key):
     host = auth.HostSession(key, nonce=counter_nonces(1000))
     stale = drive.on_hello(host.hello(), HOST)
     host.hello()                                   # a newer handshake
-    with pytest.raises(auth.AuthError, match="another handshake"):
+    with pytest.raises(auth.StaleWelcome, match="another handshake"):
         host.on_welcome(stale)
     assert not host.established
     with pytest.raises(auth.AuthError):
@@ -230,7 +230,7 @@ def test_a_wrong_drive_or_a_repeated_welcome_opens_no_session(key):
     assert not host.established and host.sealer is None
     assert host.on_welcome(welcome, expected_drive_id="the-lab-x-axis") == "the-lab-x-axis"
     first = host.session_key
-    with pytest.raises(auth.AuthError, match="repeated"):
+    with pytest.raises(auth.StaleWelcome, match="repeated"):
         host.on_welcome(welcome)
     assert host.session_key == first
     host.hello()                                   # a new handshake keeps the session ...

@@ -267,7 +267,8 @@ def test_hello_is_said_again_until_it_is_answered_and_a_wrong_drive_faults():
     drive.sessions.drive_id = "the-lab-x-axis"
     try:
         bridge = fresh_bridge(harness, drive)
-        assert drive.receive() == "hello"          # not answered yet ...
+        first, sender = drive.sock.recvfrom(2048)  # not answered yet ...
+        assert auth.is_handshake(first)
         harness.spin_until(lambda: False, timeout=0.35)
         drive.sock.settimeout(0.05)
         hellos = 0
@@ -279,8 +280,10 @@ def test_hello_is_said_again_until_it_is_answered_and_a_wrong_drive_faults():
             pass
         assert 2 <= hellos <= 5                    # ... said again every 0.1 s
         drive.sock.settimeout(2.0)
-        hello_sender = sender
-        drive.sock.sendto(drive.sessions.on_hello(bridge.last_hello, hello_sender), hello_sender)
+        drive.sock.sendto(drive.sessions.on_hello(first, sender), sender)   # answered late:
+        assert harness.spin_until(lambda: bridge.stats.stale_states == 1, timeout=2.0)
+        assert not bridge.session.established and not bridge.fault        # stale, unused
+        drive.sock.sendto(drive.sessions.on_hello(bridge.last_hello, sender), sender)
         assert harness.spin_until(lambda: "wrong drive" in bridge.fault, timeout=2.0)
         assert "it reports 'the-lab-x-axis', expected 'xy-emulator'" in bridge.fault
         assert not bridge.session.established

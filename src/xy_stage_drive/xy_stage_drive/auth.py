@@ -65,6 +65,11 @@ class KeyFileError(ValueError):
     """A key file that cannot be used: missing, readable by others, or malformed."""
 
 
+class StaleWelcome(AuthError):
+    """An authentic WELCOME, but for an earlier HELLO (said again since) or a second copy:
+    late or replayed, never used."""
+
+
 class WrongDrive(ValueError):
     """An authentic WELCOME from a drive that reports another drive_id than the expected."""
 
@@ -294,9 +299,9 @@ class HostSession:
     def on_welcome(self, data: bytes, expected_drive_id: str | None = None) -> str:
         client_nonce, drive_nonce, drive_id = parse_welcome(self.key, data)
         if client_nonce != self.client_nonce:
-            raise AuthError("WELCOME for another handshake (replayed or late)")
+            raise StaleWelcome("WELCOME for another handshake (replayed or late)")
         if self.answered:
-            raise AuthError("WELCOME repeated: this handshake is complete")
+            raise StaleWelcome("WELCOME repeated: this handshake is complete")
         if expected_drive_id is not None and drive_id != expected_drive_id:
             raise WrongDrive(f"wrong drive: it reports {drive_id!r}, expected "
                              f"{expected_drive_id!r}")

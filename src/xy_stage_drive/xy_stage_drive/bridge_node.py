@@ -76,8 +76,9 @@ class BridgeStats(drive.TickStatistics):
     def __init__(self):
         super().__init__(answers_per_tick=1)
         self.bad_packets = 0          # format errors, a tag that fails (forged, corrupted,
-                                      # another session), a WELCOME not for our HELLO
-        self.stale_states = 0         # repeated or older sequence numbers: replays
+                                      # another session or key)
+        self.stale_states = 0         # repeated or older sequence numbers (replays), and
+                                      # WELCOMEs for an earlier HELLO or repeated
         self.superseded_states = 0    # read behind a newer one: not published
         self.drive_restarts = 0       # a new session whose drive's tick started again
         self.hellos_sent = 0
@@ -268,8 +269,11 @@ class DriveBridgeNode(Node):
         except auth.WrongDrive as exc:
             self.set_fault(Fault(FaultKind.WRONG_DRIVE, str(exc)))
             return
+        except auth.StaleWelcome:
+            self.stats.stale_states += 1    # for a HELLO said again since, or a copy
+            return
         except auth.AuthError:
-            self.stats.bad_packets += 1     # another key, another HELLO's, a copy
+            self.stats.bad_packets += 1     # not sealed with our key
             return
         self.stats.sessions += 1
         self.sequence = 0                    # commands are numbered afresh in each session
