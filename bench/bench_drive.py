@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import tempfile
@@ -244,8 +245,6 @@ def fault_injection() -> list[str]:
 def stranger_packets(proxy, tester, bridge) -> None:
     """A second client without the key: a HELLO, then reset, servo off and enable at 5 A,
     straight to the drive (past the proxy)."""
-    import socket
-
     from xy_stage_drive import auth
     from xy_stage_drive import protocol as proto
     wrong = auth.Sealer(os.urandom(auth.KEY_SIZE))

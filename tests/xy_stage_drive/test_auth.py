@@ -2,6 +2,7 @@
 import hashlib
 import hmac
 import os
+import random
 
 import pytest
 
@@ -207,7 +208,6 @@ def test_handshake_packets_are_recognised_by_their_header(key):
 
 @pytest.mark.parametrize("size", [1, 16, 32, 63, 64, 65, 200])
 def test_the_sealer_is_hmac_sha256_for_any_key_and_body(size):
-    import random
     rng = random.Random(size)
     key = bytes(rng.randrange(256) for _ in range(size))
     sealer = auth.Sealer(key)

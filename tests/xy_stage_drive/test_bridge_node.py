@@ -9,7 +9,10 @@ import socket
 import time
 
 import pytest
+import rclpy
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
 
 from stage_contract import topics
 from stage_contract.ros import STATE_QOS
@@ -299,7 +302,6 @@ def test_a_key_mismatch_refuses_the_enable_with_the_reason(tmp_path):
         bridge = fresh_bridge(harness, drive)
         with pytest.raises(auth.AuthError):         # the drive cannot authenticate its HELLO
             drive.receive()
-        from std_srvs.srv import SetBool
         client = harness.node("client").create_client(SetBool, topics.ENABLE_SERVICE)
         answer = harness.call(client, SetBool.Request(data=True))
         assert not answer.success and not bridge.enabled
@@ -315,8 +317,6 @@ def test_a_key_mismatch_refuses_the_enable_with_the_reason(tmp_path):
     (0o600, "not a key", "64 hex digits"),
     (None, None, "no such key file")])
 def test_a_bad_key_file_refuses_to_start(tmp_path, mode, text, message):
-    import rclpy
-    from rclpy.parameter import Parameter
     path = tmp_path / "drive.key"
     if text is not None:
         path.write_text(text)

@@ -4,6 +4,10 @@ import os
 
 import pytest
 
+import xy_stage_bringup.cli.conformance as conformance
+import xy_stage_bringup.cli.drive_emulator as emulator_cli
+from xy_stage_analysis.presets import load_preset
+from xy_stage_bringup import graph
 from xy_stage_bringup.cli import main
 from xy_stage_drive import auth
 from xy_stage_drive.emulator import DriveEmulator
@@ -31,11 +35,9 @@ def bad_keys(tmp_path):
 
 @pytest.fixture
 def no_emulator(monkeypatch):
-    import xy_stage_bringup.cli.drive_emulator as cli
-
     def refuse(*args, **kwargs):
         raise AssertionError("the emulator started")
-    monkeypatch.setattr(cli, "DriveEmulator", refuse)
+    monkeypatch.setattr(emulator_cli, "DriveEmulator", refuse)
 
 
 def one_line(err: str) -> str:
@@ -46,8 +48,6 @@ def one_line(err: str) -> str:
 
 def test_a_bad_key_file_is_one_line_everywhere(bad_keys, capsys, no_emulator, monkeypatch,
                                                tmp_path):
-    from xy_stage_bringup import graph
-    import xy_stage_bringup.cli.conformance as conformance
     monkeypatch.setattr(graph, "run_graph", lambda opts: pytest.fail("the run started"))
     monkeypatch.setattr(conformance, "run_conformance", lambda *a, **k: pytest.fail("started"))
     for path, message in bad_keys:
@@ -65,7 +65,6 @@ def test_a_bad_key_file_is_one_line_everywhere(bad_keys, capsys, no_emulator, mo
 
 
 def test_a_key_file_only_goes_with_a_networked_drive(key_file, capsys, monkeypatch, tmp_path):
-    from xy_stage_bringup import graph
     monkeypatch.setattr(graph, "run_graph", lambda opts: pytest.fail("the run started"))
     assert main(["run", "--key-file", str(key_file), "--out", str(tmp_path / "run")]) == 2
     assert "--key-file only apply to a networked drive" in one_line(capsys.readouterr().err)
@@ -74,7 +73,6 @@ def test_a_key_file_only_goes_with_a_networked_drive(key_file, capsys, monkeypat
 
 
 def test_run_gives_the_key_file_to_the_bridge(key_file, capsys, monkeypatch, tmp_path):
-    from xy_stage_bringup import graph
     seen = {}
 
     def run(opts):
@@ -117,7 +115,6 @@ def test_loopback_binds_need_no_key_and_no_warning(host, capsys):
 
 
 def test_the_emulator_uses_its_key(key_file):
-    from xy_stage_analysis.presets import load_preset
     emu = DriveEmulator(dict(load_preset("reference").nodes["/stage"]), port=0,
                         key=auth.load_key(key_file))
     try:

@@ -1,7 +1,9 @@
 """The networked drive's UDP protocol: round trips, seals, kinds, addresses."""
 import math
+import random
 
 import pytest
+from construct import ChecksumError
 
 from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
@@ -78,9 +80,6 @@ def test_the_fast_codecs_match_the_construct_declaration():
     """build_/parse_ use struct codecs and a Sealer on the 1 kHz path; the construct structs
     declare the wire format: both must agree byte for byte, every field at its full range,
     the tag included."""
-    import random
-
-    from construct import ChecksumError
     rng = random.Random(7)
     for _ in range(200):
         state = dict(sequence=rng.randrange(2**32), tick=rng.randrange(2**64),
