@@ -13,15 +13,7 @@ SRC = ROOT / "src"
 LAYER = {"stage_interfaces": 0, "stage_contract": 1,
          "xy_stage_sim": 2, "afsmc_controller": 2, "contour_planner": 2,
          "xy_stage_analysis": 3, "xy_stage_drive": 4, "xy_stage_bringup": 5}
-# edited in parallel; checked after the merge
-NOT_CHECKED_FOR_FUNCTION_IMPORTS = (
-    "xy_stage_drive/",
-    "xy_stage_bringup/xy_stage_bringup/cli/drive_emulator.py",
-    "xy_stage_bringup/xy_stage_bringup/cli/run.py",
-    "xy_stage_bringup/xy_stage_bringup/cli/conformance.py",
-    "xy_stage_bringup/xy_stage_bringup/cli/drive_key.py",
-    "xy_stage_bringup/xy_stage_bringup/drives.py",
-)
+NOT_CHECKED_FOR_FUNCTION_IMPORTS = ()
 SOURCES = sorted(p for p in SRC.rglob("*.py") if "build" not in p.parts)
 PACKAGE_MODULES = [p for p in SOURCES if len(p.relative_to(SRC).parts) > 2]   # not setup.py
 

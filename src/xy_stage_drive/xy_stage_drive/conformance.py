@@ -38,8 +38,21 @@ import socket
 import time
 from dataclasses import dataclass
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from stage_contract import topics
+from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS, spin_and_service
+from stage_interfaces.msg import AxisCommand
+from xy_stage_analysis.presets import load_preset
 from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
+from xy_stage_drive.bridge_node import DriveBridgeNode
+from xy_stage_sim.stage_node import StageNode
 
 STOP_BOUND_S = 0.5        # commands stop or go bad -> fault and rest within 2x this [s]
 MIN_RATE = 0.7            # of the nominal state rate: this VM itself misses ~5-10 % of 1 kHz
@@ -63,14 +76,7 @@ class Tester:
     """Plays the controllers and watches the drive."""
 
     def __init__(self, context, executor, drive_node, sample_time: float):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from sensor_msgs.msg import JointState
-        from std_srvs.srv import SetBool, Trigger
 
-        from stage_contract import topics
-        from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS
-        from stage_interfaces.msg import AxisCommand
 
         self.topics = topics
         self.executor = executor
@@ -116,7 +122,6 @@ class Tester:
         return level[0] if isinstance(level, bytes) else int(level)
 
     def spin_for(self, seconds: float, until=None) -> bool:
-        from stage_contract.ros import spin_and_service
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             spin_and_service(self.executor, [self.drive_node, self.node], 0.01)
@@ -147,11 +152,7 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
                     preset: str = "reference", key_file: str = "") -> list[CheckResult]:
     """The checks above against ``drive`` (``sim``, or ``udp://HOST:PORT`` through the
     bridge, authenticated with ``key_file``; empty: the loopback key)."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    from rclpy.parameter import Parameter
 
-    from xy_stage_analysis.presets import load_preset
 
     values = load_preset(preset).nodes["/stage"]
     sample_time = values["sample_time"]
@@ -162,14 +163,12 @@ def run_conformance(drive: str = "sim", drive_id: str = "xy-emulator",
     drive_node = None
     try:
         if drive == "sim":
-            from xy_stage_sim.stage_node import StageNode
             overrides = dict(values, mode="realtime", expected_subscribers=0,
                              command_timeout=COMMAND_TIMEOUT_S, auto_enable=False)
             overrides["joint_names"] = list(overrides["joint_names"])
             drive_node = StageNode(context=context, parameter_overrides=[
                 Parameter(k, value=v) for k, v in overrides.items()])
         else:
-            from xy_stage_drive.bridge_node import DriveBridgeNode
             drive_node = DriveBridgeNode(context=context, parameter_overrides=[
                 Parameter("drive_address", value=drive),
                 Parameter("expected_drive_id", value=drive_id),
@@ -441,11 +440,7 @@ class BridgeLink:
 
     def __init__(self, address: str, drive_id: str = "xy-emulator", sample_time: float = 0.001,
                  timeout: float = 0.2, key_file: str = ""):
-        import rclpy
-        from rclpy.experimental import EventsExecutor
-        from rclpy.parameter import Parameter
 
-        from xy_stage_drive.bridge_node import DriveBridgeNode
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -476,7 +471,6 @@ class BridgeLink:
         return None
 
     def close(self) -> None:
-        import rclpy
         if self.bridge.running:
             self.tester.current = 0.0
             self.tester.call(self.tester.enable_client, self.tester.SetBool.Request(data=False),

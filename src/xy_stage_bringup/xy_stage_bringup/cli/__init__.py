@@ -3,14 +3,15 @@
     xystage batch --preset reference [--contours star,circle] [--controllers afsmc,sgn] [--json FILE]
     xystage run --preset reference --contour star --controller afsmc [--mode lockstep|realtime]
                 [--out DIR] [--processes] [--rerun file|none|spawn|URL] [--domain-id N]
-    xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator
+    xystage run ... [--start X,Y]
+    xystage run ... --mode realtime --drive udp://127.0.0.1:PORT --drive-id xy-emulator [--key-file K]
     xystage replay BAG [--rate R | --fast] [--topics T1,T2] [--loop]
     xystage resim RUN_OR_BAG [--preset NAME] [--controller sgn|sat|sat_phi|pid_ff|afsmc] [--out DIR]
     xystage report RUN_OR_BAG... [--out DIR] | xystage report --batch PRESET [--out DIR]
     xystage sweep --preset reference --scenarios 334 [--workers 2 | --scheduler tcp://HOST:PORT] [--out DIR]
-    xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator]
+    xystage drive-emulator --port PORT [--preset reference] [--drive-id xy-emulator] [--key-file K]
     xystage drive-key PATH
-    xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator]
+    xystage conformance --drive sim|udp://HOST:PORT [--drive-id xy-emulator] [--key-file K]
     xystage presets
 
 One module per subcommand, each with the same parts: ``NAME``, ``HELP``, ``DESCRIPTION``

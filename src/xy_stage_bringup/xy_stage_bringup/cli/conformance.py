@@ -6,7 +6,6 @@ import sys
 from xy_stage_bringup.cli.arguments import drive, drive_id
 from xy_stage_bringup.cli.drive_key import key_file_problem
 from xy_stage_bringup.ros_env import domain_id_arg, isolate
-from xy_stage_drive.conformance import format_report, run_conformance
 
 NAME = "conformance"
 HELP = "check a running drive against the drive contract"
@@ -34,6 +33,9 @@ def run(args) -> int:
         print(f"xystage conformance: error: {problem}", file=sys.stderr)
         return 2
     isolate(args.domain_id)             # before run_conformance starts ROS
+    # the conformance suite imports rclpy: loaded here, so the commands without ROS start
+    # without it
+    from xy_stage_drive.conformance import format_report, run_conformance
     results = run_conformance(args.drive, drive_id=args.drive_id, preset=args.preset,
                               key_file=args.key_file or "")
     print(format_report(results))
