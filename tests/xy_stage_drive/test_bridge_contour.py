@@ -16,6 +16,10 @@ from xy_stage_drive.bridge_node import BRIDGE_PARAMETERS, DriveBridgeNode
 from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 
+from contour_planner.contours import APPROACH_CONTOUR
+from stage_contract import topics
+from xy_stage_analysis.bag import read_messages
+
 from support.bag_tools import assert_one_wall_clock_time_base
 
 # Wall-clock timing on a shared 2-core VM (stalls of 35-150 ms now and then): a failure
@@ -155,6 +159,33 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
     if not sim["fault"]:
         assert bridge["ATE_um"] < 1.5 * sim["ATE_um"] + 20.0
     assert 0.5 * reference < bridge["ATE_um"] < 3.0 * reference + 50.0
+
+
+def test_a_drive_left_at_another_start_is_approached_then_runs_the_contour(tmp_path):
+    # the case: the emulator's axes at the star's start, then a circle run, every
+    # product default; the planner approaches from the drive's measured position and the
+    # bridge ends the run on the contour's last setpoint (the approach's length is the
+    # drive's business, not known when the run starts)
+    preset = load_preset("reference")
+    port = free_udp_port()
+    process = start_emulator(port, "--contour", "star")
+    try:
+        summary = run_graph(RunOptions(preset=preset, contour="circle", controller="sat",
+                                       out=tmp_path / "run", mode="realtime", rerun=None,
+                                       drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
+                                       progress=False))
+    finally:
+        process.terminate()
+        process.communicate(timeout=10)
+    assert summary["outcome"] == "finished" and not summary["fault"], summary
+    setpoints = [m for _, _, m in read_messages(tmp_path / "run" / "bag", {topics.SETPOINT})]
+    names = [m.contour for m in sorted(setpoints, key=lambda m: m.tick)]
+    approach = names.count(APPROACH_CONTOUR)
+    assert approach > 500 and names[:approach] == [APPROACH_CONTOUR] * approach
+    assert set(names[approach:]) == {"circle"} and sorted(setpoints, key=lambda m: m.tick)[-1].last
+    contour_ticks = int(round(preset.contour("circle").duration / preset.sample_time))
+    assert summary["ticks"] <= contour_ticks + 1          # the metrics: the contour only
+    assert summary["ATE_um"] < 1000.0                     # it tracked (the lockstep: ~60)
 
 
 @pytest.fixture
@@ -302,14 +333,16 @@ def test_late_commands_stop_the_drive(link):
 
 
 def test_following_error_stops_the_drive(link):
-    from stage_contract import topics
     from stage_contract.ros import SETPOINT_QOS
     from stage_interfaces.msg import ContourSetpoint
     proxy, bridge, tester = link
     publisher = tester.node.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
     assert tester.spin_for(2.0, lambda: publisher.get_subscription_count() > 0)
     now = bridge.origin_ns // bridge.sample_ns + bridge.drive_tick
-    for tick in range(now, now + 2000):      # a setpoint 20 mm away from where x is
+    # a setpoint 20 mm away from where x is, for the next 0.4 s: published from the thread
+    # that also spins the bridge, so a longer burst (2000 took > 200 ms on a loaded CI
+    # machine) would starve the drive of commands and fault it on its command timeout first
+    for tick in range(now, now + 400):
         publisher.publish(ContourSetpoint(tick=tick, x=0.02, y=0.0))
     elapsed = time_to_safe_state(tester)
     tester.node.destroy_publisher(publisher)  # its transient-local history must not outlive us

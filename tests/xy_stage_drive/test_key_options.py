@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-import xy_stage_bringup.cli.conformance as conformance
+import xy_stage_drive.conformance as drive_conformance
 import xy_stage_bringup.cli.drive_emulator as emulator_cli
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup import graph
@@ -49,7 +49,8 @@ def one_line(err: str) -> str:
 def test_a_bad_key_file_is_one_line_everywhere(bad_keys, capsys, no_emulator, monkeypatch,
                                                tmp_path):
     monkeypatch.setattr(graph, "run_graph", lambda opts: pytest.fail("the run started"))
-    monkeypatch.setattr(conformance, "run_conformance", lambda *a, **k: pytest.fail("started"))
+    monkeypatch.setattr(drive_conformance, "run_conformance",
+                        lambda *a, **k: pytest.fail("started"))
     for path, message in bad_keys:
         for argv, prefix in (
                 (["drive-emulator", "--port", "0"], "xystage: error: --key-file: "),

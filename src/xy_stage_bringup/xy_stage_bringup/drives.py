@@ -27,6 +27,9 @@ class DriveKind:
     planner_waits_for_enable: bool   # ticks before the enable: start the contour after it
     parameters: Callable[[dict, object], dict]
     description: str = ""        # what it is, as an error message names it
+    placed_by_run: bool = True   # starts where the run says (initial_position, --start); a
+    #   real drive is where it was left: the planner's approach then has an unknown length,
+    #   and the drive ends the run at the setpoint marked last
 
     def check_mode(self, mode: str) -> None:
         """ValueError unless the drive can run in ``mode``."""
@@ -56,7 +59,7 @@ def _bridge_parameters(stage: dict, opts) -> dict:
                                          stage["y.following_error_limit"]),
             "command_timeout": opts.drive_timeout,
             "state_timeout": opts.drive_timeout,
-            "key_file": opts.key_file,
+            "key_file": opts.key_file, "finish_on_last_setpoint": True,
             "force_constant": stage["x.force_constant"]}
 
 
@@ -70,7 +73,7 @@ SIMULATED = DriveKind(
 UDP_BRIDGE = DriveKind(
     name="udp", module="xy_stage_drive.bridge_node", node_class="DriveBridgeNode",
     owns_clock=False, planner_waits_for_enable=True, parameters=_bridge_parameters,
-    description="a networked drive")
+    description="a networked drive", placed_by_run=False)
 
 
 def drive_kind(drive: str) -> DriveKind:

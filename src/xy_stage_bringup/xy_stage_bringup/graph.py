@@ -133,10 +133,16 @@ def resolved_parameters(opts: RunOptions) -> dict:
                       for k in ("travel_min", "travel_max")})    # the approach stays in them
     start = contour.start if opts.start is None else opts.start
     stage["x.initial_position"], stage["y.initial_position"] = map(float, start)
-    stage["max_ticks"] += approach_ticks(planner, start, contour.start, opts.preset.sample_time)
     for axis in topics.AXES:
         nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
     kind = drive_kind(opts.drive)
+    if kind.placed_by_run:
+        stage["max_ticks"] += approach_ticks(planner, start, contour.start, opts.preset.sample_time)
+    else:               # wherever it was left: a bound, the run ends on the last setpoint
+        stage["max_ticks"] += max(
+            approach_ticks(planner, (x, y), contour.start, opts.preset.sample_time)
+            for x in (planner["x.travel_min"], planner["x.travel_max"])
+            for y in (planner["y.travel_min"], planner["y.travel_max"]))
     try:
         kind.check_mode(opts.mode)
         nodes["/stage"] = kind.parameters(stage, opts)

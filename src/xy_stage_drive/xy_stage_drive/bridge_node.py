@@ -62,6 +62,10 @@ BRIDGE_PARAMETERS = {
                           description="|i_q*| above this is refused as a fault [A]"),
     "force_constant": dict(default=0.96, range=(1e-6, 1e4),
                            description="Kt [N/A] of the drive, for the effort field [N]"),
+    "finish_on_last_setpoint": dict(
+        default=False, description="end the run at the planner's setpoint marked last (a "
+                                   "drive left anywhere: its approach has an unknown length); "
+                                   "max_ticks stays a bound"),
     "following_error_limit": dict(default=0.005, range=(0.0, 10.0),
                                   description="|setpoint - position| beyond this faults the "
                                               "bridge [m]; 0 disables the check"),
@@ -144,6 +148,7 @@ class DriveBridgeNode(Node):
         self.state_sequence = 0
         self.origin_ns: int | None = None
         self.first_tick: int | None = None
+        self.last_setpoint_tick: int | None = None   # the setpoint marked last (wire tick)
         self.drive_tick = 0
         self.newest: dict[str, AxisCommand] = {}
         self.pending = None                # (state, received_ns): the newest, not yet published
@@ -452,8 +457,11 @@ class DriveBridgeNode(Node):
                     del self.received_ns[old]
             max_ticks = self.params["max_ticks"]
             just_finished = False
-            if max_ticks and self.first_tick is not None and not self.finished \
-                    and state.tick - self.first_tick >= max_ticks:
+            if self.first_tick is not None and not self.finished and (
+                    (max_ticks and state.tick - self.first_tick >= max_ticks)
+                    or (self.last_setpoint_tick is not None and self.origin_ns is not None
+                        and self.origin_ns // self.sample_ns + state.tick
+                        >= self.last_setpoint_tick)):
                 self.finished = just_finished = True
             msg = self.state_msg
             topics.set_stamp(msg.header.stamp, self.origin_ns + state.tick * self.sample_ns)
@@ -473,6 +481,8 @@ class DriveBridgeNode(Node):
     # ------------------------------------------------------------------ ROS side
     def on_setpoint(self, msg: ContourSetpoint) -> None:
         self.setpoints.put(msg.tick, msg.x, msg.y)
+        if msg.last and self.params["finish_on_last_setpoint"]:
+            self.last_setpoint_tick = msg.tick          # a wire tick, as the setpoints'
 
     def check_following_error(self, wire_tick: int, position) -> None:
         if not self.enabled or self.bridge_fault:
