@@ -342,7 +342,7 @@ def _attack(t: Tester, results: list, name: str, send, expected_rejections: int,
     rejected = after["rejected"] - before["rejected"]
     arrived = len(t.states) - states
     enabled = bool(after["flags"] & proto.ENABLED) and not after["flags"] & proto.FAULT
-    detail = (f"{'enabled' if enabled else 'NOT ENABLED'}, moved {moved * 1e6:.2f} um, "
+    detail = (f"{'enabled' if enabled else 'NOT ENABLED'}, moved {moved * 1e6:.2f} µm, "
               f"{arrived} states in 0.3 s, rejected +{rejected} (expected >= "
               f"{expected_rejections})")
     passed = enabled and moved < AT_REST_MOVE_M and arrived > 50 \
