@@ -67,6 +67,7 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
     rows = {key: [] for key in ("F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
                                 "baseline")}
+    outcomes: list[str] = []      # real-time runs that did not finish: counted, said
 
     def project(mode: str, processes: bool, name: str) -> dict:
         out = work / f"{name}-{len(rows[name])}"
@@ -74,8 +75,10 @@ def main() -> None:
                                        controller=args.controller, out=out, mode=mode,
                                        processes=processes, rerun=None, progress=False))
         shutil.rmtree(out, ignore_errors=True)
-        if not summary["outcome"].startswith("finished"):
-            raise SystemExit(f"{name}: {summary['outcome']}")
+        if summary["outcome"] != "finished":
+            if mode != "realtime" or "realtime" not in summary:
+                raise SystemExit(f"{name}: {summary['outcome']} ({summary.get('reason', '')})")
+            outcomes.append(f"{summary['outcome']} ({summary.get('reason', '')})")
         return summary
 
     try:
@@ -120,6 +123,9 @@ def main() -> None:
     print(f"| command latency p50 / p99 [us] | - | "
           f"{med(r['latency_p50_us'] for r in rows['realtime']):.0f} / "
           f"{med(r['latency_p99_us'] for r in rows['realtime']):.0f} | - |")
+    if outcomes:
+        print(f"| real-time runs that did not finish | - | {len(outcomes)} of "
+              f"{len(rows['realtime'])}: " + "; ".join(outcomes) + " | - |")
     print(f"| wake-up lateness p50 / p99 [us] | {med(b['wake_p50_us'] for b in rows['baseline']):.0f}"
           f" / {med(b['wake_p99_us'] for b in rows['baseline']):.0f} | - | - |")
 
