@@ -67,7 +67,7 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
     rows = {key: [] for key in ("F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
                                 "baseline")}
-    outcomes: list[str] = []      # real-time runs that did not finish: counted, said
+    outcomes: list[str] = []      # runs that did not finish: counted and said
 
     def project(mode: str, processes: bool, name: str) -> dict:
         out = work / f"{name}-{len(rows[name])}"
@@ -76,9 +76,11 @@ def main() -> None:
                                        processes=processes, rerun=None, progress=False))
         shutil.rmtree(out, ignore_errors=True)
         if summary["outcome"] != "finished":
-            if mode != "realtime" or "realtime" not in summary:
+            if mode == "realtime" and "realtime" not in summary:
                 raise SystemExit(f"{name}: {summary['outcome']} ({summary.get('reason', '')})")
-            outcomes.append(f"{summary['outcome']} ({summary.get('reason', '')})")
+            outcomes.append(f"{name}: {summary['outcome']} ({summary.get('reason', '')})")
+            if mode != "realtime":
+                return None             # its tick cost is not a finished run's: left out
         return summary
 
     try:
@@ -86,10 +88,10 @@ def main() -> None:
             rows["F0"].append(measure_floor(False, args.floor_ticks)["tick_us"])
             rows["F0raw"].append(measure_floor(False, args.floor_ticks, raw=True)["tick_us"])
             s = project("lockstep", False, "lockstep")
-            rows["lockstep"].append(s["wall_time_s"] / s["ticks"] * 1e6)
+            rows["lockstep"].append(s["wall_time_s"] / s["ticks"] * 1e6 if s else None)
             rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
             s = project("lockstep", True, "processes")
-            rows["processes"].append(s["wall_time_s"] / s["ticks"] * 1e6)
+            rows["processes"].append(s["wall_time_s"] / s["ticks"] * 1e6 if s else None)
             rows["baseline"].append(deadline_loop_baseline())
             rows["realtime"].append(project("realtime", False, "realtime")["realtime"])
     finally:
@@ -103,10 +105,15 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|")
     for label, floor, ours in (("lockstep, one process", "F0", "lockstep"),
                                ("lockstep, one process per node", "F0p", "processes")):
-        ratios = [b / a for a, b in zip(rows[floor], rows[ours])]
-        print(f"| {label} | {med(rows[floor]):.0f} | {med(rows[ours]):.0f} | "
+        pairs = [(a, b) for a, b in zip(rows[floor], rows[ours]) if b is not None]
+        if not pairs:
+            print(f"| {label} | {med(rows[floor]):.0f} | - (no run finished) | - | - |")
+            continue
+        ratios = [b / a for a, b in pairs]
+        ours_us = [b for _, b in pairs]
+        print(f"| {label} | {med(rows[floor]):.0f} | {med(ours_us):.0f} | "
               f"{med(ratios):.2f} (" + ", ".join(f"{r:.2f}" for r in ratios) + ") | "
-              f"{1e3 / med(rows[ours]):.2f} |")
+              f"{1e3 / med(ours_us):.2f} |")
     raw = [b / a for a, b in zip(rows["F0"], rows["F0raw"])]
     print(f"| the floor on raw CDR (F0raw: raw subscriptions, pre-serialised publishing) | "
           f"{med(rows['F0']):.0f} | {med(rows['F0raw']):.0f} | {med(raw):.2f} (" +
@@ -124,8 +131,8 @@ def main() -> None:
           f"{med(r['latency_p50_us'] for r in rows['realtime']):.0f} / "
           f"{med(r['latency_p99_us'] for r in rows['realtime']):.0f} | - |")
     if outcomes:
-        print(f"| real-time runs that did not finish | - | {len(outcomes)} of "
-              f"{len(rows['realtime'])}: " + "; ".join(outcomes) + " | - |")
+        print(f"| runs that did not finish (left out of the lockstep medians) | - | "
+              + "; ".join(outcomes) + " | - |")
     print(f"| wake-up lateness p50 / p99 [us] | {med(b['wake_p50_us'] for b in rows['baseline']):.0f}"
           f" / {med(b['wake_p99_us'] for b in rows['baseline']):.0f} | - | - |")
 
