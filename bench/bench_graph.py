@@ -131,7 +131,7 @@ def main() -> None:
           f"{med(r['latency_p50_us'] for r in rows['realtime']):.0f} / "
           f"{med(r['latency_p99_us'] for r in rows['realtime']):.0f} | - |")
     if outcomes:
-        print(f"| runs that did not finish (left out of the lockstep medians) | - | "
+        print("| runs that did not finish (left out of the lockstep medians) | - | "
               + "; ".join(outcomes) + " | - |")
     print(f"| wake-up lateness p50 / p99 [us] | {med(b['wake_p50_us'] for b in rows['baseline']):.0f}"
           f" / {med(b['wake_p99_us'] for b in rows['baseline']):.0f} | - | - |")
