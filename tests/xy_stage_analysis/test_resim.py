@@ -118,7 +118,7 @@ def test_a_cut_source_is_resimulated_over_the_ticks_it_recorded(lockstep_run, tm
     rechunk_mcap(next((lockstep_run / "bag").glob("*.mcap")), tmp_path / "whole.mcap",
                  chunk_size=8_192)
     data = (tmp_path / "whole.mcap").read_bytes()
-    full_ate = load_run(lockstep_run).metrics["ATE_um"]
+    full = load_run(lockstep_run).metrics
     seen_ticks = set()
     for fraction in CUT_FRACTIONS:
         mcap.write_bytes(data[:int(len(data) * fraction)])
@@ -129,7 +129,11 @@ def test_a_cut_source_is_resimulated_over_the_ticks_it_recorded(lockstep_run, tm
         # same parameters and controller over the same ticks: the recorded numbers come back
         for key in ("ATE_um", "TESD_um", "TV_A_per_s", "HF_mA", "ticks"):
             assert summary[key] == summary["source_metrics"][key], (fraction, key)
-        assert summary["ATE_um"] != full_ate                     # a shorter window
+        # a shorter window, or (a cut among the last messages, after the last tick: how many
+        # diagnostics follow it depends on wall time) the whole one
+        assert summary["ticks"] <= full["ticks"], fraction
+        if summary["ticks"] < full["ticks"]:
+            assert summary["ATE_um"] != full["ATE_um"], fraction
         seen_ticks.add(summary["ticks"])
         shutil.rmtree(out)
     assert len(seen_ticks) >= 10           # the cuts really fell in different places

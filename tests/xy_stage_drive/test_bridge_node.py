@@ -286,8 +286,14 @@ def test_hello_is_said_again_until_it_is_answered_and_a_wrong_drive_faults():
         drive.sock.sendto(drive.sessions.on_hello(first, sender), sender)   # answered late:
         assert harness.spin_until(lambda: bridge.stats.stale_states == 1, timeout=2.0)
         assert not bridge.session.established and not bridge.fault        # stale, unused
-        drive.sock.sendto(drive.sessions.on_hello(bridge.last_hello, sender), sender)
-        assert harness.spin_until(lambda: "wrong drive" in bridge.fault, timeout=2.0)
+        # answer the bridge's newest HELLO until one WELCOME meets it current: the bridge
+        # says HELLO again every 0.1 s, and on a loaded machine a single answer may arrive
+        # after the next HELLO (then it is stale, as above)
+        deadline = time.monotonic() + 2.0
+        while "wrong drive" not in bridge.fault and time.monotonic() < deadline:
+            drive.sock.sendto(drive.sessions.on_hello(bridge.last_hello, sender), sender)
+            harness.spin_until(lambda: "wrong drive" in bridge.fault, timeout=0.05)
+        assert "wrong drive" in bridge.fault
         assert "it reports 'the-lab-x-axis', expected 'xy-emulator'" in bridge.fault
         assert not bridge.session.established
     finally:
