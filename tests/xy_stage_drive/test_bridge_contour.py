@@ -118,20 +118,27 @@ def test_bridge_refuses_to_start_unnamed():
         rclpy.shutdown(context=context)
 
 
+def run_through_the_bridge(preset, contour: str, controller: str, out, emulator_at: str):
+    """A real-time run with product defaults through the bridge to a fresh emulator whose
+    axes start at ``emulator_at``'s start point; its summary."""
+    port = free_udp_port()
+    process = start_emulator(port, "--contour", emulator_at)
+    try:
+        return run_graph(RunOptions(preset=preset, contour=contour, controller=controller,
+                                    out=out, mode="realtime", rerun=None,
+                                    drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
+                                    progress=False))
+    finally:
+        process.terminate()
+        process.communicate(timeout=10)
+
+
 def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
     # the reference circle (10 s, full speed) with every product default, as a user runs
     # it: `xystage drive-emulator --contour circle` + `xystage run --drive udp://...`
     preset = load_preset("reference")
-    port = free_udp_port()
-    process = start_emulator(port, "--contour", "circle")
-    try:
-        bridge = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
-                                      out=tmp_path / "bridge", mode="realtime", rerun=None,
-                                      drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
-                                      progress=False))
-    finally:
-        process.terminate()
-        process.communicate(timeout=10)
+    bridge = run_through_the_bridge(preset, "circle", "afsmc", tmp_path / "bridge",
+                                    emulator_at="circle")
     sim = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
                                out=tmp_path / "sim", mode="realtime", rerun=None, progress=False))
     lockstep = run_graph(RunOptions(preset=preset, contour="circle", controller="afsmc",
@@ -167,16 +174,7 @@ def test_a_drive_left_at_another_start_is_approached_then_runs_the_contour(tmp_p
     # bridge ends the run on the contour's last setpoint (the approach's length is the
     # drive's business, not known when the run starts)
     preset = load_preset("reference")
-    port = free_udp_port()
-    process = start_emulator(port, "--contour", "star")
-    try:
-        summary = run_graph(RunOptions(preset=preset, contour="circle", controller="sat",
-                                       out=tmp_path / "run", mode="realtime", rerun=None,
-                                       drive=f"udp://127.0.0.1:{port}", drive_id="xy-emulator",
-                                       progress=False))
-    finally:
-        process.terminate()
-        process.communicate(timeout=10)
+    summary = run_through_the_bridge(preset, "circle", "sat", tmp_path / "run", emulator_at="star")
     assert summary["outcome"] == "finished" and not summary["fault"], summary
     setpoints = [m for _, _, m in read_messages(tmp_path / "run" / "bag", {topics.SETPOINT})]
     names = [m.contour for m in sorted(setpoints, key=lambda m: m.tick)]
