@@ -49,7 +49,7 @@ def setpoints_of(bag):
 
 def positions_of(bag, sample_time):
     """The measured (x, y) of every tick of the bag."""
-    return {topics.tick_of(topics.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec),
+    return {topics.tick_of(topics.stamp_ns(m.header.stamp),
                            topics.seconds_to_ns(sample_time)): np.array(m.position)
             for _, _, m in read_messages(bag, {topics.JOINT_STATES})}
 

@@ -91,7 +91,7 @@ def serve(bridge):
 
 def ticks_of(bridge, messages):
     wire_origin = bridge.origin_ns // bridge.sample_ns
-    return [topics.tick_of(topics.stamp_to_ns(m.header.stamp.sec, m.header.stamp.nanosec),
+    return [topics.tick_of(topics.stamp_ns(m.header.stamp),
                            bridge.sample_ns) - wire_origin for m in messages]
 
 

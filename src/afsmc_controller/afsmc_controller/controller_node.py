@@ -89,8 +89,7 @@ class ControllerNode(Node):
         return None
 
     def on_state(self, msg: JointState) -> None:
-        tick = topics.tick_of(topics.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
-                              self.sample_ns)
+        tick = topics.tick_of(topics.stamp_ns(msg.header.stamp), self.sample_ns)
         if tick <= self.answered:
             return
         if self.joint_index is None or self.joint_index >= len(msg.name) \

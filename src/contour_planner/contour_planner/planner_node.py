@@ -129,7 +129,7 @@ class PlannerNode(Node):
     def on_state(self, msg: JointState) -> None:
         if self.refused:
             return
-        stamp_ns = topics.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        stamp_ns = topics.stamp_ns(msg.header.stamp)
         tick = topics.tick_of(stamp_ns, self.sample_ns)
         if not self.segments:
             start = tick + self.values["lead_ticks"]

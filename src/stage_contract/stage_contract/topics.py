@@ -119,10 +119,6 @@ def qos_name(topic: str, default: str = "command") -> str:
     return default if entry is None else entry.qos
 
 
-def stamp_to_ns(sec: int, nanosec: int) -> int:
-    return sec * 1_000_000_000 + nanosec
-
-
 def stamp_ns(stamp) -> int:
     """A builtin_interfaces/Time (``header.stamp``, a Clock's ``clock``) in integer ns."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
