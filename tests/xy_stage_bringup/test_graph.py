@@ -20,6 +20,7 @@ from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_analysis.presets import load_preset
 
 from support.bag_tools import assert_one_wall_clock_time_base
+from support.preset_files import write_short_preset
 
 
 def graph_run(preset_path, out, controller="afsmc", contour="star", **kwargs):
@@ -191,25 +192,28 @@ def test_realtime_run_reports_timing(short_preset, tmp_path):
 
 
 
-@pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
 def test_sigint_leaves_a_readable_bag(tmp_path):
-    env = dict(os.environ)
+    """SIGINT in the middle of a run: a 300 s contour, interrupted once the run reports
+    progress past tick 100 (whatever the speed of the machine, it is mid-run then)."""
+    preset = write_short_preset(tmp_path, duration=300.0, ramp=0.5, name="long", speed=0.05)
     out = tmp_path / "interrupted"
     process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "run",
-                                "--contour", "circle", "--out", str(out), "--rerun", "none"],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not list(out.glob("bag/*.mcap")):
-        time.sleep(0.2)
-    time.sleep(1.5)
+                                "--preset", str(preset), "--contour", "circle", "--out", str(out),
+                                "--rerun", "none"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in process.stderr:                 # "  tick 1234/300000 (0 %), RTF ..." each second
+        lines.append(line)
+        if line.strip().startswith("tick ") and int(line.split()[1].split("/")[0]) > 100:
+            break
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
-    assert process.returncode == 130, stderr
+    assert process.returncode == 130, "".join(lines) + stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "interrupted" and summary["signal"] == "SIGINT"
     assert summary["reason"].startswith("SIGINT at tick ")
     states = joint_positions(out / "bag")
-    assert 100 < len(states) < 10001
+    assert 100 < len(states) < 300_001
     assert summary["ticks"] > 0
 
 

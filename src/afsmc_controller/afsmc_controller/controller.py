@@ -336,3 +336,20 @@ def controller_step(p, st, est, position, velocity, ref_position, ref_velocity,
                                                      ref_velocity, ref_acceleration)
     record_input(p, est, u)
     return u, e, e_dot, s, f_hat, g_hat, u_p, x_hat, v_hat, d_hat
+
+
+@njit(cache=True)
+def theta_norms(st):
+    """|theta_f|, |theta_g|, |theta_p| (Euclidean) of an ``AdaptiveState``: what a
+    controller reports with each command (ControllerState.theta_*_norm)."""
+    return euclidean_norm(st.theta_f), euclidean_norm(st.theta_g), euclidean_norm(st.theta_p)
+
+
+@njit(cache=True)
+def euclidean_norm(vector):
+    """sqrt(v' v), summed in index order (numba's ``@`` needs a BLAS, and a plain sum keeps
+    the norm the same in the node and in a test)."""
+    total = 0.0
+    for value in vector:
+        total += value * value
+    return math.sqrt(total)

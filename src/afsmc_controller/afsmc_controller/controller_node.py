@@ -18,17 +18,25 @@ import time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from afsmc_controller.controller import controller_step, initial_adaptive_state
+from afsmc_controller.controller import controller_step, initial_adaptive_state, theta_norms
 from afsmc_controller.estimator import initial_estimator_state
 from afsmc_controller.parameters import CONTROLLER_NODE_PARAMETERS, controller_params
-from stage_contract import topics
+from stage_contract import cdr, topics
+from stage_contract.kernels import specialised
 from stage_contract.ros import (COMMAND_QOS, LATEST_STATE_QOS, SETPOINT_QOS, declare_schema,
                                 spin_node, watch_schema)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
 
+# where this axis's reference is in a decoded setpoint (stage_contract.cdr.decode_setpoint:
+# stamp, tick, x, y, vx, vy, ax, ay, contour, last): position, velocity, acceleration
+REFERENCE_FIELDS = {"x": (2, 4, 6), "y": (3, 5, 7)}
+
 
 class ControllerNode(Node):
-    """One control law (``controller``) with its estimator (``estimator``) on one axis."""
+    """One control law (``controller``) with its estimator (``estimator``) on one axis.
+
+    Works on CDR bytes (``stage_contract.cdr``): raw subscriptions, commands and
+    controller states published as bytes; the messages are the same as typed ones."""
 
     def __init__(self, **kwargs):
         super().__init__(topics.CONTROLLER_NODE, **kwargs)
@@ -36,82 +44,111 @@ class ControllerNode(Node):
         self.axis = self.values["axis"]
         self.joint = self.values["joint_name"] or self.axis
         self.params = controller_params(self.values)
-        # the first call of a compiled function loads it (~0.2 s): do that now, not on tick 0
-        controller_step(self.params, initial_adaptive_state(self.params),
-                        initial_estimator_state(self.params), 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.specialise()
         self.adaptive = initial_adaptive_state(self.params)
         self.estimator = initial_estimator_state(self.params)
         self.sample_ns = topics.seconds_to_ns(self.params.sample_time)
-        self.setpoints: dict[int, ContourSetpoint] = {}
+        self.force_constant = self.values["force_constant"]
+        self.reference_fields = REFERENCE_FIELDS[self.axis]
+        self.setpoints: dict[int, tuple[float, float, float]] = {}  # tick -> this axis's reference
         self.first_tick: int | None = None
-        self.last_setpoint: ContourSetpoint | None = None
-        self.waiting: JointState | None = None
+        self.last_setpoint: tuple[int, tuple[float, float, float]] | None = None
+        self.waiting: bytes | None = None
         self.answered = -1
-        self.joint_index: int | None = None
+        self.joint_names: tuple[str, ...] | None = None    # the names joint_index is of
+        self.joint_index = 0
+        self.joint_states = cdr.JointStateDecoder()
+        self.command_encoder = cdr.CommandEncoder()
+        self.state_encoder = cdr.ControllerStateEncoder(self.axis, self.values["controller"])
         watch_schema(self, CONTROLLER_NODE_PARAMETERS, self.on_parameters)
 
         self.command_pub = self.create_publisher(AxisCommand, topics.command_topic(self.axis),
                                                  COMMAND_QOS)
         self.state_pub = self.create_publisher(ControllerState,
                                                topics.controller_state_topic(self.axis), COMMAND_QOS)
-        self.command_msg = AxisCommand()
-        self.state_msg = ControllerState(axis=self.axis, controller=self.values["controller"])
-        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS,
+                                 raw=True)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS,
+                                 raw=True)
         self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
                                f"(joint {self.joint!r}, estimator {self.values['estimator']})")
+
+    def specialise(self) -> None:
+        """The compiled control sample and norms for the types of ``params``, called without
+        numba's type dispatch (``stage_contract.kernels.specialised``). The first call of a
+        compiled function loads it (~0.2 s): that happens here, not on tick 0."""
+        scratch = initial_adaptive_state(self.params)       # the calls here change it
+        self.controller_step = specialised(
+            controller_step, self.params, scratch, initial_estimator_state(self.params),
+            0.0, 0.0, 0.0, 0.0, 0.0)
+        self.theta_norms = specialised(theta_norms, scratch)
 
     def on_parameters(self, changes: dict) -> None:
         self.values.update(changes)
         self.params = controller_params(self.values)
-        self.state_msg.controller = self.values["controller"]
+        self.specialise()
+        self.force_constant = self.values["force_constant"]
+        self.state_encoder = cdr.ControllerStateEncoder(self.axis, self.values["controller"])
         self.get_logger().info(f"gains changed: {changes}")
 
-    def on_setpoint(self, msg: ContourSetpoint) -> None:
-        self.setpoints[msg.tick] = msg
-        if self.first_tick is None or msg.tick < self.first_tick:
-            self.first_tick = msg.tick
-        if msg.last:
-            self.last_setpoint = msg
+    def on_setpoint(self, data: bytes) -> None:
+        try:
+            setpoint = cdr.decode_setpoint(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f"unreadable setpoint: {exc}", throttle_duration_sec=1.0)
+            return
+        tick = setpoint[1]
+        p, v, a = self.reference_fields
+        reference = (setpoint[p], setpoint[v], setpoint[a])
+        self.setpoints[tick] = reference
+        if self.first_tick is None or tick < self.first_tick:
+            self.first_tick = tick
+        if setpoint[9]:                               # last
+            self.last_setpoint = (tick, reference)
         if self.waiting is not None:
             state, self.waiting = self.waiting, None
             self.on_state(state)
 
-    def setpoint_for(self, tick: int) -> ContourSetpoint | None:
+    def setpoint_for(self, tick: int) -> tuple[float, float, float] | None:
+        """This axis's (position, velocity, acceleration) reference of ``tick``."""
         found = self.setpoints.pop(tick, None)
         if found is not None:
             self.setpoints.pop(tick - 1, None)     # ticks come in order: nothing older stays
             return found
-        if self.last_setpoint is not None and tick > self.last_setpoint.tick:
-            return self.last_setpoint
+        if self.last_setpoint is not None and tick > self.last_setpoint[0]:
+            return self.last_setpoint[1]
         if self.first_tick is not None and tick < self.first_tick:
             return self.setpoints.get(self.first_tick)
         return None
 
-    def on_state(self, msg: JointState) -> None:
-        tick = topics.tick_of(topics.stamp_ns(msg.header.stamp), self.sample_ns)
+    def on_state(self, data: bytes) -> None:
+        try:
+            stamp, names, positions, velocities, _ = self.joint_states.decode(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f"unreadable JointState: {exc}", throttle_duration_sec=1.0)
+            return
+        tick = topics.tick_of(stamp, self.sample_ns)
         if tick <= self.answered:
             return
-        if self.joint_index is None or self.joint_index >= len(msg.name) \
-                or msg.name[self.joint_index] != self.joint:
-            if self.joint not in msg.name:
-                self.get_logger().error(f"joint {self.joint!r} not in JointState {list(msg.name)}",
+        if names is not self.joint_names:           # a new layout: look the joint up again
+            if self.joint not in names:
+                self.get_logger().error(f"joint {self.joint!r} not in JointState {list(names)}",
                                         throttle_duration_sec=1.0)
                 return
-            self.joint_index = list(msg.name).index(self.joint)
-        setpoint = self.setpoint_for(tick)
-        if setpoint is None:
-            self.waiting = msg                      # the planner has not reached this tick yet
-            return
+            self.joint_names, self.joint_index = names, names.index(self.joint)
         i = self.joint_index
-        position, velocity = msg.position[i], msg.velocity[i]
-        if self.axis == "x":
-            ref = (setpoint.x, setpoint.vx, setpoint.ax)
-        else:
-            ref = (setpoint.y, setpoint.vy, setpoint.ay)
+        if i >= len(positions) or i >= len(velocities):
+            self.get_logger().error(f"JointState without position and velocity of joint "
+                                    f"{self.joint!r}", throttle_duration_sec=1.0)
+            return
+        ref = self.setpoint_for(tick)
+        if ref is None:
+            self.waiting = data                     # the planner has not reached this tick yet
+            return
+        position, velocity = positions[i], velocities[i]
         start = time.perf_counter()
         if all(math.isfinite(v) for v in (position, velocity, *ref)):
-            u, e, e_dot, s, f_hat, g_hat, u_p, *_ = controller_step(
+            u, e, e_dot, s, f_hat, g_hat, u_p, *_ = self.controller_step(
                 self.params, self.adaptive, self.estimator, position, velocity, *ref)
         else:
             self.get_logger().error(f"non-finite input at tick {tick}: position {position}, "
@@ -120,22 +157,13 @@ class ControllerNode(Node):
             u = e = e_dot = s = f_hat = g_hat = u_p = 0.0
         compute = time.perf_counter() - start
         self.answered = tick
-        command = self.command_msg              # reused: publish() serialises it at once
-        command.header.stamp = msg.header.stamp
-        command.tick, command.current, command.force = tick, u, self.values["force_constant"] * u
-        self.command_pub.publish(command)
+        self.command_pub.publish(self.command_encoder.encode(stamp, tick, u,
+                                                             self.force_constant * u))
         unit = self.params.length_unit
-        state = self.state_msg
-        state.header.stamp = msg.header.stamp
-        state.tick, state.reference, state.e, state.e_dot, state.s = tick, ref[0], e * unit, \
-            e_dot * unit, s
-        state.f_hat, state.g_hat, state.u_switch, state.current = f_hat, g_hat, u_p, u
-        a = self.adaptive
-        state.theta_f_norm = math.sqrt(a.theta_f @ a.theta_f)
-        state.theta_g_norm = math.sqrt(a.theta_g @ a.theta_g)
-        state.theta_p_norm = math.sqrt(a.theta_p @ a.theta_p)
-        state.compute_time = compute
-        self.state_pub.publish(state)
+        norm_f, norm_g, norm_p = self.theta_norms(self.adaptive)
+        self.state_pub.publish(self.state_encoder.encode(
+            stamp, tick, ref[0], e * unit, e_dot * unit, s, f_hat, g_hat, u_p, u,
+            norm_f, norm_g, norm_p, compute))
 
 
 def main(args=None) -> None:

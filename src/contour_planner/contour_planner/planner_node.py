@@ -11,6 +11,9 @@ The contour's final sample (its start + T/Ts) has ``last = true``. The
 ``/planner/start_contour`` service queues another contour, which starts where the current
 one ends (translated so that its start point is the current end point).
 
+The node works on CDR bytes (``stage_contract.cdr``): a raw state subscription (only the
+first state is decoded whole) and setpoints published as bytes.
+
 A contour start outside the travel (``travel_min``, ``travel_max``) is refused when the
 node starts; a measured position from which no approach can be made (outside the travel,
 no such joints) is logged and nothing is streamed: nothing moves.
@@ -26,7 +29,7 @@ from contour_planner.approach import (ApproachError, approach_needed, measured_x
 from contour_planner.contours import APPROACH_CONTOUR, ContourError, one_size
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
                                         planner_contour, planner_travel)
-from stage_contract import topics
+from stage_contract import cdr, topics
 from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, spin_node
 from stage_contract.schema import check_value
 from stage_interfaces.msg import ContourSetpoint
@@ -39,9 +42,10 @@ class Segment:
 
     def __init__(self, name: str, table: np.ndarray, start_tick: int, end_point):
         self.name = name
-        self.table = table
+        self.rows = table.tolist()         # rows as Python floats: what a setpoint carries
+        self.encoder = cdr.SetpointEncoder(name)
         self.start_tick = start_tick
-        self.end_tick = start_tick + len(table) - 1
+        self.end_tick = start_tick + len(self.rows) - 1
         self.end_point = np.asarray(end_point, dtype=float)
 
     @classmethod
@@ -53,9 +57,6 @@ class Segment:
         table = contour.sample(np.arange(samples + 1) * sample_time)
         table[:, 0:2] += shift
         return cls(contour.name, table, start_tick, contour.end + shift)
-
-    def reference(self, tick: int) -> np.ndarray:
-        return self.table[tick - self.start_tick]
 
 
 class PlannerNode(Node):
@@ -79,8 +80,8 @@ class PlannerNode(Node):
         self.time_origin_ns = 0
         self.refused = ""                   # why no setpoints are streamed ('' if they are)
         self.pub = self.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
-        self.msg = ContourSetpoint()     # reused: publish() serialises it at once
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS,
+                                 raw=True)
         self.create_service(StartContour, topics.START_CONTOUR_SERVICE, self.on_start_contour)
         self.get_logger().info(f"planner: {self.contour.name}, {self.contour.duration} s, "
                                f"window {self.values['window']} ticks")
@@ -106,12 +107,13 @@ class PlannerNode(Node):
         response.message = f"queued {name} ({contour.duration} s)"
         return response
 
-    def schedule(self, msg: JointState, start: int) -> None:
+    def schedule(self, state: bytes, start: int) -> None:
         """The segments of the run from tick ``start``: the approach from the measured
-        position of ``msg`` (if one is needed), then the contour."""
+        position of the JointState ``state`` (if one is needed), then the contour."""
         approach = np.zeros((0, 6))
         if self.values["approach"]:
-            position, velocity = measured_xy(msg.name, msg.position, msg.velocity)
+            _, names, positions, velocities, _ = cdr.JointStateDecoder().decode(state)
+            position, velocity = measured_xy(names, positions, velocities)
             if approach_needed(position, self.contour.start, self.values["approach_tolerance"]):
                 velocity = np.nan_to_num(velocity)     # a drive that reports none: at rest
                 approach = plan_approach(position, velocity, self.contour.start, self.limits,
@@ -126,16 +128,20 @@ class PlannerNode(Node):
             start += len(approach) - 1
         self.segments.append(Segment.of_contour(self.contour, start, self.sample_time))
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, data: bytes) -> None:
         if self.refused:
             return
-        stamp_ns = topics.stamp_ns(msg.header.stamp)
+        try:
+            stamp_ns = cdr.stamp_of(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f"unreadable JointState: {exc}", throttle_duration_sec=1.0)
+            return
         tick = topics.tick_of(stamp_ns, self.sample_ns)
         if not self.segments:
             start = tick + self.values["lead_ticks"]
             try:
-                self.schedule(msg, start)
-            except ApproachError as exc:
+                self.schedule(data, start)
+            except (ApproachError, cdr.CdrError) as exc:
                 self.refused = str(exc)
                 self.get_logger().error(f"no setpoints: {exc}")
                 return
@@ -158,16 +164,13 @@ class PlannerNode(Node):
                                                         self.sample_time, shift))
                 continue
             last_tick = min(horizon, segment.end_tick)
-            final = self.active + 1 == len(self.segments) and not self.queued
-            msg = self.msg
-            msg.contour = segment.name
+            final_tick = segment.end_tick if (self.active + 1 == len(self.segments)
+                                              and not self.queued) else None
+            encode, rows, first = segment.encoder.encode, segment.rows, segment.start_tick
+            origin, period = self.time_origin_ns, self.sample_ns
             for tick in range(self.next_tick, last_tick + 1):
-                x, y, vx, vy, ax, ay = segment.reference(tick).tolist()
-                msg.tick, msg.x, msg.y, msg.vx, msg.vy, msg.ax, msg.ay = tick, x, y, vx, vy, ax, ay
-                msg.last = final and tick == segment.end_tick
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(
-                    self.time_origin_ns + tick * self.sample_ns, 1_000_000_000)
-                self.pub.publish(msg)
+                self.pub.publish(encode(origin + tick * period, tick, *rows[tick - first],
+                                        tick == final_tick))
             self.next_tick = last_tick + 1
 
 

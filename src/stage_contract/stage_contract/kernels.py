@@ -69,3 +69,22 @@ def njit(*args, **kwargs):
     if kwargs.get("cache"):
         configure_cache()
     return numba.njit(*args, **kwargs)
+
+
+def specialised(kernel, *example_args):
+    """The compiled function of ``kernel`` for the types of ``example_args``, to be called
+    without numba's type dispatch; ``kernel`` itself if it is not compiled.
+
+    A call through the dispatcher first works out the numba type of every argument. For
+    the kernels that take a parameter record (a NamedTuple of ~40 fields) that is most of
+    a call: ``controller_step`` costs ~14 us through the dispatcher and ~2-4 us through its
+    compiled entry point (measured here). The nodes call their per-tick kernel with the
+    same records every tick, so they call it this way. The entry point converts each
+    argument to the type it was compiled for (an int where a float was is taken as
+    float()): call it only with arguments of the examples' types, and ask again for a
+    record of other types. The kernel is compiled (or loaded from the cache) here."""
+    if not isinstance(kernel, numba.core.registry.CPUDispatcher):
+        return kernel
+    kernel(*example_args)
+    types = tuple(kernel.typeof_pyval(arg) for arg in example_args)
+    return kernel.overloads[types].entry_point

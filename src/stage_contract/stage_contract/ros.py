@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import signal
 import sys
+import time
 from pathlib import Path
 
 import rclpy
@@ -14,6 +15,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from stage_contract import topics
 from stage_contract.runtime import freeze_heap  # noqa: F401  (re-exported: the nodes' name)
@@ -125,18 +127,38 @@ def watch_schema(node, schema: dict, on_change) -> None:
     node.add_on_set_parameters_callback(callback)
 
 
-def spin_and_service(executor, nodes, timeout: float = 0.05) -> None:
-    """One executor turn, then the real-time service of the nodes that have one.
+def spin_for(executor, nodes, seconds: float) -> None:
+    """Run the executor for about ``seconds``, then return.
 
-    A node with ``next_wakeup()`` and ``service()`` (the stage in real-time mode) is served
-    from the spinning thread itself: the executor waits at most until its next deadline.
+    Without a served node, the EventsExecutor's own loop runs the whole time and
+    dispatches every event in C++, with no Python turn per event (each entry into it from
+    Python costs ~65 us here: a loop of ``spin_once`` per event cost more than the events
+    themselves). Its ``timeout_sec`` is only looked at when it runs out of events, so a
+    busy graph would keep it for good: a one-shot timer on ``nodes[0]`` ends the run.
+
+    A node with ``next_wakeup()`` and ``service()`` (the drive bridge, which serves its
+    socket from this thread) keeps the turn per event: ``spin_once``, at most until its
+    next wake-up, then ``service()``. The stage's real-time ticks are a timer inside the
+    loop and need no such turn.
     """
-    for node in nodes:
-        if hasattr(node, "next_wakeup"):
-            timeout = min(timeout, node.next_wakeup())
-    executor.spin_once(timeout_sec=timeout)
-    for node in nodes:
-        if hasattr(node, "service"):
+    servers = [node for node in nodes if hasattr(node, "next_wakeup")]
+    if not servers:
+        done = Future()
+        timer = nodes[0].create_timer(seconds, lambda: done.set_result(True))
+        try:
+            executor.spin_until_future_complete(done, timeout_sec=seconds + 1.0)
+        finally:
+            nodes[0].destroy_timer(timer)
+        return
+    end = time.monotonic() + seconds
+    while True:
+        left = end - time.monotonic()
+        if left <= 0:
+            return
+        for node in servers:
+            left = min(left, node.next_wakeup())
+        executor.spin_once(timeout_sec=max(left, 0.0))
+        for node in servers:
             node.service()
 
 
@@ -164,7 +186,7 @@ def spin_node(node_class, args=None) -> None:
         executor.add_node(node)
         freeze_heap()
         while rclpy.ok() and not stopping:
-            spin_and_service(executor, [node])
+            spin_for(executor, [node], 0.05)
     except KeyboardInterrupt:
         pass
     finally:

@@ -299,8 +299,8 @@ class Graph:
                                            level, status.message)
 
     def spin(self, seconds: float = 0.05) -> None:
-        from stage_contract.ros import spin_and_service   # imports rclpy (see __init__)
-        spin_and_service(self.executor, self.nodes, seconds)
+        from stage_contract.ros import spin_for   # imports rclpy (see __init__)
+        spin_for(self.executor, self.nodes, seconds)
 
     def dead_children(self) -> list[str]:
         return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()

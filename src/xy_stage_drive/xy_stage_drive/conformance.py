@@ -46,7 +46,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
-from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS, spin_and_service
+from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS, spin_for
 from stage_interfaces.msg import AxisCommand
 from xy_stage_analysis.presets import load_preset
 from xy_stage_drive import auth
@@ -124,7 +124,7 @@ class Tester:
     def spin_for(self, seconds: float, until=None) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            spin_and_service(self.executor, [self.drive_node, self.node], 0.01)
+            spin_for(self.executor, [self.drive_node, self.node], 0.01)
             if until is not None and until():
                 return True
         return until is None

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stage_contract import topics
+from stage_contract.kernels import specialised
 from xy_stage_sim.parameters import AXES, axis_plant
 from xy_stage_sim.plant import I, V, X, initial_sensor, initial_state, measure, step_two_axes
 
@@ -219,23 +220,31 @@ class SimulatedAxes:
         self.velocity: dict[str, float] = {}
         self.read_encoders()                      # the reading of tick 0
 
+    # the compiled kernels, called without numba's type dispatch once warm_up has run
+    # (``stage_contract.kernels.specialised``: ~10 us less per tick)
+    step_two_axes = staticmethod(step_two_axes)
+    measures = {a: measure for a in AXES}
+
     def warm_up(self) -> None:
-        """The first call of a compiled function loads it (~0.2 s): now, not at tick 0."""
-        step_two_axes(self.plants["x"], self.plants["y"], initial_state(0.0), initial_state(0.0),
-                      0.0, 0.0, 0.0, self.sample_time, 1)
-        measure(self.plants["x"], initial_state(0.0), initial_sensor(), 0, self.sample_time)
+        """Compile (or load: ~0.2 s on the first call) the kernels for the types of these
+        plants now, not at tick 0."""
+        self.measures = {a: specialised(measure, self.plants[a], initial_state(0.0),
+                                        initial_sensor(), 0, self.sample_time) for a in AXES}
+        self.step_two_axes = specialised(step_two_axes, self.plants["x"], self.plants["y"],
+                                         initial_state(0.0), initial_state(0.0), 0.0, 0.0, 0.0,
+                                         self.sample_time, self.substeps)
 
     def read_encoders(self) -> None:
         for a in AXES:
-            self.measured[a], self.velocity[a] = measure(self.plants[a], self.states[a],
-                                                         self.sensors[a], self.tick,
-                                                         self.sample_time)
+            self.measured[a], self.velocity[a] = self.measures[a](
+                self.plants[a], self.states[a], self.sensors[a], self.tick, self.sample_time)
 
     def step(self, current_x: float, current_y: float) -> None:
         """Hold the currents over [t_k, t_k+1]; then tick k+1 and its reading."""
         t = self.tick * self.sample_time
-        step_two_axes(self.plants["x"], self.plants["y"], self.states["x"], self.states["y"],
-                      current_x, current_y, t, self.sample_time, self.substeps)
+        self.step_two_axes(self.plants["x"], self.plants["y"], self.states["x"],
+                           self.states["y"], current_x, current_y, t, self.sample_time,
+                           self.substeps)
         self.tick += 1
         self.read_encoders()
 

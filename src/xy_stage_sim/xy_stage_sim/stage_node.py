@@ -7,27 +7,33 @@ converts messages, keeps time and watches for faults.
 
 Lockstep: the stage owns time. It publishes ``/clock`` and the state of tick k, waits until
 every axis has answered tick k, holds the commands for one sample and publishes tick k+1.
-Realtime: ticks on absolute wall-clock deadlines (served by the spinning thread, see
-``service``); at deadline k+1 it applies the command that answered tick k (or, if none
+Realtime: ticks on absolute deadlines, the calls of a steady-clock timer of period Ts (see
+``on_deadline``); at deadline k+1 it applies the command that answered tick k (or, if none
 arrived in time, the newest one: counted late or missing) over [t_k, t_k+1] and publishes
 tick k+1.
 
 Faults (travel limit, following error, command timeout, NaN/inf or out-of-range command)
 zero the current until ``/stage/reset``; the plant keeps integrating, so the axes stop
 under friction. Disabled, the current is zero too.
+
+The per-tick topics are CDR bytes (``stage_contract.cdr``): raw subscriptions to the
+commands and setpoints, ``/clock`` and ``/joint_states`` published as bytes. Every callback
+runs in the one thread that spins the node (the graph's single-threaded executor), so the
+node keeps no locks.
 """
 from __future__ import annotations
 
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from stage_contract import topics
+from stage_contract import cdr, topics
 from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS,
                                 STATE_QOS, declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
@@ -60,26 +66,28 @@ class StageNode(Node):
         self.applied = {a: 0.0 for a in AXES}
         self.finished = False
         self.started = False
-        self.pending: dict[str, AxisCommand] = {}     # lockstep: the answers to this tick
-        self.newest: dict[str, AxisCommand] = {}      # realtime: the newest answer per axis
+        self.pending: dict[str, float] = {}       # lockstep: the answers (i_q*) to this tick
+        self.newest: dict[str, tuple[int, float]] = {}   # realtime: newest (tick, i_q*) per axis
         self.command_watchdogs = {a: drive.Watchdog(p["command_timeout"]) for a in AXES}
         self.progress = drive.Watchdog(p["command_timeout"], time.monotonic_ns())  # lockstep
         self.published_wall_ns: dict[int, int] = {}
         self.setpoints = drive.SetpointBuffer()
         self.stats = drive.TickStatistics()
-        self.lock = threading.Lock()      # callbacks stay safe under a multi-threaded executor
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
+        self.max_ticks = p["max_ticks"]        # 0: no end
 
-        self.clock_msg = Clock()
-        self.state_msg = JointState(name=self.joint_names)
+        self.clock_encoder = cdr.ClockEncoder()
+        self.state_encoder = cdr.JointStateEncoder(self.joint_names)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.command_subs = {
             a: self.create_subscription(AxisCommand, topics.command_topic(a),
-                                        lambda msg, a=a: self.on_command(a, msg), COMMAND_QOS)
+                                        lambda data, a=a: self.on_command(a, data), COMMAND_QOS,
+                                        raw=True)
             for a in AXES}
-        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS,
+                                 raw=True)
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.watchdog = self.create_timer(0.01, self.on_watchdog)
@@ -108,56 +116,61 @@ class StageNode(Node):
         return self.servo.disabled_at_tick
 
     # ----------------------------------------------------------------- inputs
-    def on_setpoint(self, msg: ContourSetpoint) -> None:
-        with self.lock:
-            self.setpoints.put(msg.tick - self.origin_tick, msg.x, msg.y)
+    def on_setpoint(self, data: bytes) -> None:
+        try:
+            _, tick, x, y, *_ = cdr.decode_setpoint(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f"unreadable setpoint: {exc}", throttle_duration_sec=1.0)
+            return
+        self.setpoints.put(tick - self.origin_tick, x, y)
 
     def on_enable(self, request, response):
-        with self.lock:
-            self.servo.switch(bool(request.data), self.tick)   # the stage never refuses
-            response.success = True
-            response.message = "enabled" if self.enabled else "disabled: zero current"
+        self.servo.switch(bool(request.data), self.tick)   # the stage never refuses
+        response.success = True
+        response.message = "enabled" if self.enabled else "disabled: zero current"
         self.get_logger().info(response.message)
         self.publish_diagnostics()
         return response
 
     def on_reset(self, request, response):
-        with self.lock:
-            cause = self.limit_violation()         # a reset is refused while it holds
-            cleared, previous = self.servo.reset(cause)
-            if not cleared:
-                response.success = False
-                response.message = f"cannot reset: {cause}"
-            else:
-                self.progress.feed(time.monotonic_ns())
-                self.newest.clear()
-                response.success = True
-                response.message = f"reset (was: {previous or 'no fault'})"
+        cause = self.limit_violation()         # a reset is refused while it holds
+        cleared, previous = self.servo.reset(cause)
+        if not cleared:
+            response.success = False
+            response.message = f"cannot reset: {cause}"
+        else:
+            self.progress.feed(time.monotonic_ns())
+            self.newest.clear()
+            response.success = True
+            response.message = f"reset (was: {previous or 'no fault'})"
         self.get_logger().info(response.message)
         self.publish_diagnostics()
         return response
 
-    def on_command(self, axis: str, msg: AxisCommand) -> None:
+    def on_command(self, axis: str, data: bytes) -> None:
         now = time.monotonic_ns()
-        with self.lock:
-            problem = drive.command_fault(axis, msg.current, msg.force,
-                                          self.plants[axis].current_limit)
-            if problem:
-                self.set_fault(problem)
-            self.command_watchdogs[axis].feed(now)
-            if self.mode == "realtime":
-                msg.tick -= self.origin_tick          # wire ticks are absolute: t_k / Ts
-                sent = self.published_wall_ns.get(msg.tick)
-                if sent is not None:
-                    self.stats.latencies_ns.append(now - sent)
-                if axis not in self.newest or msg.tick >= self.newest[axis].tick:
-                    self.newest[axis] = msg
-                return
-            if msg.tick != self.tick or self.finished:
-                return          # an answer to another tick: not the one we wait for
-            self.pending[axis] = msg
-            ready = len(self.pending) == len(AXES)
-        if ready:
+        try:
+            _, tick, current, force = cdr.decode_command(data)
+        except cdr.CdrError as exc:
+            self.get_logger().error(f"unreadable command on axis {axis}: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
+        problem = drive.command_fault(axis, current, force, self.plants[axis].current_limit)
+        if problem:
+            self.set_fault(problem)
+        self.command_watchdogs[axis].feed(now)
+        if self.mode == "realtime":
+            tick -= self.origin_tick          # wire ticks are absolute: t_k / Ts
+            sent = self.published_wall_ns.get(tick)
+            if sent is not None:
+                self.stats.latencies_ns.append(now - sent)
+            if axis not in self.newest or tick >= self.newest[axis][0]:
+                self.newest[axis] = (tick, current)
+            return
+        if tick != self.tick or self.finished:
+            return          # an answer to another tick: not the one we wait for
+        self.pending[axis] = current
+        if len(self.pending) == len(AXES):
             self.advance_lockstep()
 
     # ----------------------------------------------------------------- stepping
@@ -187,16 +200,14 @@ class StageNode(Node):
             self.publish_diagnostics()
 
     def advance_lockstep(self) -> None:
-        with self.lock:
-            if self.finished:
-                return
-            commands = {a: self.pending[a].current for a in AXES}
-            self.pending.clear()
-            if self.params["max_ticks"] and self.tick >= self.params["max_ticks"]:
-                self.finish()
-                return
-            self.step_plant(commands)
-            self.progress.feed(time.monotonic_ns())
+        if self.finished:
+            return
+        commands, self.pending = self.pending, {}
+        if self.max_ticks and self.tick >= self.max_ticks:
+            self.finish()
+            return
+        self.step_plant(commands)
+        self.progress.feed(time.monotonic_ns())
         self.publish_state()
 
     def finish(self) -> None:
@@ -215,20 +226,20 @@ class StageNode(Node):
 
     def publish_state(self) -> None:
         tick = self.tick
+        stamp = self.stamp_ns(tick)
         if self.mode == "lockstep":
-            topics.set_stamp(self.clock_msg.clock, self.stamp_ns(tick))
-            self.clock_pub.publish(self.clock_msg)
-        msg = self.state_msg                   # reused: publish() serialises it at once
-        topics.set_stamp(msg.header.stamp, self.stamp_ns(tick))
-        msg.position = [float(self.measured[a]) for a in AXES]
-        msg.velocity = [float(self.velocity[a]) for a in AXES]
-        msg.effort = [self.measured_force(a) for a in AXES]
+            self.clock_pub.publish(self.clock_encoder.encode(stamp))
+        measured, velocity = self.measured, self.velocity
+        state = self.state_encoder.encode(
+            stamp, (float(measured["x"]), float(measured["y"])),
+            (float(velocity["x"]), float(velocity["y"])),
+            (self.measured_force("x"), self.measured_force("y")))
         if self.mode == "realtime":
             self.published_wall_ns[tick] = time.monotonic_ns()
             if len(self.published_wall_ns) > 2000:        # ticks may be skipped: sweep
                 for old in [t for t in self.published_wall_ns if t < tick - 1000]:
                     del self.published_wall_ns[old]
-        self.state_pub.publish(msg)
+        self.state_pub.publish(state)
         if tick % self.diag_every == 0:
             self.publish_diagnostics()
 
@@ -284,26 +295,24 @@ class StageNode(Node):
                 self.start()
             return
         if self.mode == "lockstep" and not self.finished:
-            with self.lock:
-                if self.progress.expired(now) and self.fault is None:
-                    missing = [a for a in AXES if a not in self.pending]
-                    self.set_fault(drive.Fault(
-                        drive.FaultKind.COMMAND_TIMEOUT,
-                        f"command timeout: no answer to tick {self.tick} from axis "
-                        f"{', '.join(missing)} within {self.progress.age_ns(now) / 1e9:.2f} s"))
+            if self.progress.expired(now) and self.fault is None:
+                missing = [a for a in AXES if a not in self.pending]
+                self.set_fault(drive.Fault(
+                    drive.FaultKind.COMMAND_TIMEOUT,
+                    f"command timeout: no answer to tick {self.tick} from axis "
+                    f"{', '.join(missing)} within {self.progress.age_ns(now) / 1e9:.2f} s"))
             if self.fault:
                 self.coast()
 
     def coast(self) -> None:
         """Lockstep with a fault: step with zero current until every axis has stopped."""
-        with self.lock:
-            if self.axes.at_rest() or self.finished:
-                return
-            for _ in range(10):
-                self.step_plant({a: 0.0 for a in AXES})
-                if self.params["max_ticks"] and self.tick >= self.params["max_ticks"]:
-                    self.finish()
-                    break
+        if self.axes.at_rest() or self.finished:
+            return
+        for _ in range(10):
+            self.step_plant({a: 0.0 for a in AXES})
+            if self.max_ticks and self.tick >= self.max_ticks:
+                self.finish()
+                break
         self.publish_state()
 
     def start(self) -> None:
@@ -314,37 +323,37 @@ class StageNode(Node):
         if self.mode == "lockstep":
             self.publish_state()
             return
+        # The deadlines are the calls of a steady-clock timer of period Ts: the executor's
+        # own loop runs it, with no Python turn in between. Tick 0 is the timer's call
+        # ``start_delay`` from now; its stamp, the wall-clock time origin, is the whole
+        # multiple of Ts nearest to that call (wire ticks are absolute: t_k / Ts).
         period = self.sample_ns
-        wall = time.time_ns()
-        origin = ((wall + topics.seconds_to_ns(self.params["start_delay"])) // period + 1) * period
+        self.deadline_timer = self.create_timer(self.sample_time, self.on_deadline,
+                                                clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        mono, wall = time.monotonic_ns(), time.time_ns()
+        first_call = mono + self.deadline_timer.time_until_next_call()
+        delay = -(-topics.seconds_to_ns(self.params["start_delay"]) // period)   # ceil
+        self.mono_origin_ns = first_call + delay * period
+        origin = (self.mono_origin_ns + (wall - mono) + period // 2) // period * period
         self.time_origin_ns = origin
         self.origin_tick = origin // period
-        self.mono_origin_ns = time.monotonic_ns() + (origin - wall)
         self.rt_next = 0              # index of the next deadline to serve
 
     # ----------------------------------------------------------------- real time
-    # The real-time ticks run in the thread that spins the node (no second thread, so no
-    # GIL hand-over between them): the spin loop sleeps in the executor until
-    # ``next_wakeup()`` and then calls ``service()``, which serves every deadline that has
-    # come. Deadlines are absolute (origin + k Ts): a late tick is counted, never caught up.
+    # Deadlines are absolute (origin + k Ts, on the timer's grid): a late tick is counted,
+    # never caught up (the timer itself skips the calls it missed).
     rt_next = None
     mono_origin_ns = 0
+    deadline_timer = None
 
-    def next_wakeup(self) -> float:
-        """Seconds until the next real-time deadline (0.05 when there is none)."""
-        if self.rt_next is None or self.finished:
-            return 0.05
-        wait = (self.mono_origin_ns + self.rt_next * self.sample_ns - time.monotonic_ns()) / 1e9
-        return min(0.05, max(0.0, wait))
-
-    def service(self) -> None:
-        """Serve the real-time deadline if it has come (call after every spin)."""
+    def on_deadline(self) -> None:
+        """Serve the real-time deadline that has come (the deadline timer's callback)."""
         if self.rt_next is None or self.finished:
             return
         period = self.sample_ns
         deadline = self.mono_origin_ns + self.rt_next * period
         now = time.monotonic_ns()
-        if now < deadline:
+        if now < deadline - period // 2:          # the calls before tick 0 (start_delay)
             return
         if self.rt_next == 0:                     # tick 0: the initial state
             self.rt_next = 1
@@ -356,33 +365,33 @@ class StageNode(Node):
             missed = lateness // period
             self.stats.deadline_misses += int(missed)
             k += int(missed)                      # skip, never catch up
-        if self.params["max_ticks"]:
-            k = min(k, self.params["max_ticks"])
+        if self.max_ticks:
+            k = min(k, self.max_ticks)
         self.rt_next = k + 1
-        with self.lock:
-            commands = {}
-            for a in AXES:
-                cmd = self.newest.get(a)
-                self.stats.count_answer(None if cmd is None else cmd.tick, self.tick)
-                commands[a] = 0.0 if cmd is None else cmd.current
-                watchdog = self.command_watchdogs[a]
-                if cmd is not None and watchdog.expired(now) and self.fault is None:
-                    self.set_fault(drive.Fault(
-                        drive.FaultKind.COMMAND_TIMEOUT,
-                        f"command timeout on axis {a}: newest command is "
-                        f"{watchdog.age_ns(now) / 1e6:.1f} ms old"))
-            while self.tick < k:
-                self.step_plant(commands)
-            self.stats.ticks = self.tick
-            self.stats.finished_ns = time.monotonic_ns()
-            done = bool(self.params["max_ticks"]) and self.tick >= self.params["max_ticks"]
+        commands = {}
+        for a in AXES:
+            cmd = self.newest.get(a)
+            self.stats.count_answer(None if cmd is None else cmd[0], self.tick)
+            commands[a] = 0.0 if cmd is None else cmd[1]
+            watchdog = self.command_watchdogs[a]
+            if cmd is not None and watchdog.expired(now) and self.fault is None:
+                self.set_fault(drive.Fault(
+                    drive.FaultKind.COMMAND_TIMEOUT,
+                    f"command timeout on axis {a}: newest command is "
+                    f"{watchdog.age_ns(now) / 1e6:.1f} ms old"))
+        while self.tick < k:
+            self.step_plant(commands)
+        self.stats.ticks = self.tick
+        self.stats.finished_ns = time.monotonic_ns()
         self.publish_state()
-        if done:
-            with self.lock:
-                self.finish()
+        if self.max_ticks and self.tick >= self.max_ticks:
+            self.finish()
+            self.stop()
 
     def stop(self) -> None:
         self.rt_next = None
+        if self.deadline_timer is not None:
+            self.deadline_timer.cancel()
 
 
 def main(args=None) -> None:
