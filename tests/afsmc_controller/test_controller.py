@@ -6,7 +6,8 @@ import pytest
 from afsmc_controller.controller import (AFSMC, CONTROLLER_NAMES, LAW, LAWS, PID_FF, SAT,
                                          SAT_PHI, SGN, AdaptiveState, ControllerParams,
                                          adapt, control_step, controller_step, eta_delta,
-                                         initial_adaptive_state, project_onto_ball)
+                                         initial_adaptive_state, project_onto_ball,
+                                         theta_norms)
 from afsmc_controller.estimator import initial_estimator_state
 from afsmc_controller.fuzzy import fuzzy_basis, switching_basis
 from afsmc_controller.parameters import CONTROLLER_PARAMETERS, controller_params
@@ -286,3 +287,12 @@ def test_the_law_registry_gives_each_law_its_id_and_its_constants():
     for law in LAWS:
         assert all(field in fields for _, field, _ in law.constants), law.name
     assert [law.name for law in LAWS if law.adaptive_switch] == ["afsmc"]
+
+
+def test_theta_norms_are_the_euclidean_norms():
+    st = initial_adaptive_state(params())
+    rng = np.random.default_rng(3)
+    for theta in (st.theta_f, st.theta_g, st.theta_p):
+        theta[:] = rng.normal(size=theta.size) * 10.0 ** rng.integers(-6, 6)
+    expected = [np.linalg.norm(t) for t in (st.theta_f, st.theta_g, st.theta_p)]
+    assert theta_norms(st) == pytest.approx(expected, rel=1e-14)

@@ -42,3 +42,29 @@ def test_a_new_source_digest_gets_its_own_folder_and_stale_ones_go(tmp_path, mon
 def test_numba_cache_dir_from_the_environment_wins(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     assert kernels.configure_cache() == str(tmp_path)
+
+
+def test_a_specialised_kernel_computes_what_the_dispatcher_does():
+    from typing import NamedTuple
+
+    import numpy as np
+
+    class Gains(NamedTuple):
+        k: float
+        n: int
+
+    @kernels.njit
+    def weighted(gains, values, scale):
+        total = 0.0
+        for i in range(gains.n):
+            total += gains.k * values[i] * scale
+        values[0] += 1.0                       # in place, as the control laws update theta
+        return total
+
+    values = np.arange(5.0)
+    fast = kernels.specialised(weighted, Gains(0.5, 3), values.copy(), 2.0)
+    assert fast is not weighted
+    a, b = values.copy(), values.copy()
+    assert fast(Gains(1.5, 4), a, 3.0) == weighted(Gains(1.5, 4), b, 3.0)
+    np.testing.assert_array_equal(a, b)
+    assert kernels.specialised(len, "abc") is len          # not compiled: itself

@@ -14,7 +14,7 @@ import pytest
 from afsmc_controller.controller import CONTROLLER_NAMES
 from stage_contract import topics
 from xy_stage_analysis.bag import read_messages, recorded_topics
-from xy_stage_analysis.batch import columns, run_case
+from xy_stage_analysis.batch import COLUMNS, columns, run_case
 from xy_stage_analysis.metrics import tracking_metrics
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
 from xy_stage_analysis.presets import load_preset
@@ -108,6 +108,52 @@ def test_lockstep_bag_has_one_message_per_tick_per_topic(lockstep_runs):
             continue
         assert counts.get(topic) == ticks, topic
         assert stamps[topic] == [k * 1_000_000 for k in range(ticks)], topic
+
+
+def test_every_recorded_message_is_what_the_batch_engine_computes(lockstep_runs, short_preset):
+    """The nodes write their messages as CDR bytes (stage_contract.cdr): read back with
+    rosbags' own deserialiser, every field of every per-tick message is the batch
+    engine's value of that tick (or the fixed name, frame and flag it must be)."""
+    summary, out = lockstep_runs["afsmc"]
+    preset = load_preset(short_preset)
+    trace = run_case(preset, "star", "afsmc").trace
+    n = summary["ticks"]
+    kt = {a: preset.nodes["/stage"][f"{a}.force_constant"] for a in topics.AXES}
+    kt_law = {a: preset.nodes[f"/{a}/controller"]["force_constant"] for a in topics.AXES}
+    seen = {}
+    for topic, timestamp, msg in read_messages(out / "bag"):
+        if topic == topics.DIAGNOSTICS:
+            continue
+        k = timestamp // 1_000_000
+        seen.setdefault(topic, []).append(k)
+        row = dict(zip(COLUMNS, trace[k]))
+        if topic == topics.CLOCK:
+            assert (msg.clock.sec, msg.clock.nanosec) == divmod(timestamp, 1_000_000_000)
+            continue
+        assert (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                msg.header.frame_id) == (timestamp, ""), topic
+        if topic == topics.JOINT_STATES:
+            assert list(msg.name) == ["x", "y"]
+            assert list(msg.position) == [row["meas_x"], row["meas_y"]]
+            assert list(msg.effort) == pytest.approx([kt["x"] * row["iq_x"],
+                                                      kt["y"] * row["iq_y"]], rel=1e-15)
+            assert all(np.isfinite(msg.velocity))
+        elif topic == topics.SETPOINT:
+            assert (msg.tick, msg.contour, msg.last) == (k, "star", k == n)
+            assert (msg.x, msg.y) == (row["ref_x"], row["ref_y"])
+        else:
+            axis = topic.split("/")[1]
+            assert msg.tick == k and msg.current == row[f"u_{axis}"], topic
+            if topic == topics.command_topic(axis):
+                assert msg.force == kt_law[axis] * msg.current
+            else:
+                assert (msg.axis, msg.controller, msg.reference) == (axis, "afsmc",
+                                                                     row[f"ref_{axis}"])
+                assert (msg.s, msg.f_hat, msg.g_hat, msg.u_switch) == tuple(
+                    row[f"{name}_{axis}"] for name in ("s", "f_hat", "g_hat", "u_p"))
+                assert msg.theta_f_norm >= 0 and msg.theta_g_norm > 0 and msg.compute_time > 0
+    assert seen == {t: list(range(n + 1)) for t, _ in recorded_topics()
+                    if t != topics.DIAGNOSTICS}
 
 
 def test_bag_opens_with_mcap_ros2_support(lockstep_runs):
