@@ -12,8 +12,8 @@ current and an error, never with a computed command.
 """
 from __future__ import annotations
 
-import math
 import time
+from math import isfinite
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -83,6 +83,21 @@ class ControllerNode(Node):
             0.0, 0.0, 0.0, 0.0, 0.0)
         self.theta_norms = specialised(theta_norms, scratch)
 
+    def find_joint(self, names: tuple[str, ...], positions, velocities) -> bool:
+        """Look up this axis's joint in a JointState of a new layout; False (and an error)
+        if it has none, or no position and velocity for it."""
+        if self.joint not in names:
+            self.get_logger().error(f"joint {self.joint!r} not in JointState {list(names)}",
+                                    throttle_duration_sec=1.0)
+            return False
+        index = names.index(self.joint)
+        if index >= len(positions) or index >= len(velocities):
+            self.get_logger().error(f"JointState without position and velocity of joint "
+                                    f"{self.joint!r}", throttle_duration_sec=1.0)
+            return False
+        self.joint_names, self.joint_index = names, index
+        return True
+
     def on_parameters(self, changes: dict) -> None:
         self.values.update(changes)
         self.params = controller_params(self.values)
@@ -130,24 +145,17 @@ class ControllerNode(Node):
         tick = topics.tick_of(stamp, self.sample_ns)
         if tick <= self.answered:
             return
-        if names is not self.joint_names:           # a new layout: look the joint up again
-            if self.joint not in names:
-                self.get_logger().error(f"joint {self.joint!r} not in JointState {list(names)}",
-                                        throttle_duration_sec=1.0)
-                return
-            self.joint_names, self.joint_index = names, names.index(self.joint)
-        i = self.joint_index
-        if i >= len(positions) or i >= len(velocities):
-            self.get_logger().error(f"JointState without position and velocity of joint "
-                                    f"{self.joint!r}", throttle_duration_sec=1.0)
+        if names is not self.joint_names and not self.find_joint(names, positions, velocities):
             return
         ref = self.setpoint_for(tick)
         if ref is None:
             self.waiting = data                     # the planner has not reached this tick yet
             return
+        i = self.joint_index
         position, velocity = positions[i], velocities[i]
         start = time.perf_counter()
-        if all(math.isfinite(v) for v in (position, velocity, *ref)):
+        if isfinite(position) and isfinite(velocity) and isfinite(ref[0]) \
+                and isfinite(ref[1]) and isfinite(ref[2]):
             u, e, e_dot, s, f_hat, g_hat, u_p, *_ = self.controller_step(
                 self.params, self.adaptive, self.estimator, position, velocity, *ref)
         else:
