@@ -7,7 +7,8 @@ A minimal rclpy graph with the project's topology and nothing else:
     stage      -> /clock, /joint_states        (on both commands of the tick before)
     planner    -> /setpoint                    (one per state, 200 ticks ahead)
     controller -> /x/command, /x/controller_state   (and /y/...: on each state)
-    recorder   <- all seven topics, raw, written to MCAP with rosbags
+    recorder   <- all seven topics, raw, written to MCAP as the project's recorder writes
+                  them (xy_stage_analysis.bag_writer)
 
 The same message types and QoS profiles as the project (``stage_contract.ros``), the same
 counts per tick (7 messages, 15 deliveries: recorder 7, each controller state and setpoint,
@@ -151,7 +152,6 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None, raw: bool = F
     """The floor's nodes of ``names`` (all of them in one process, or one); ``raw``: on
     CDR bytes (``RawMessages``) instead of typed messages."""
     from rclpy.node import Node
-    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
@@ -160,6 +160,7 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None, raw: bool = F
                                     STATE_QOS, message_class, topic_qos)
     from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
     from xy_stage_analysis.bag import bag_qos, stamp_of_cdr, typestore
+    from xy_stage_analysis.bag_writer import open_bag_writer
 
     codec = RawMessages() if raw else TypedMessages()
 
@@ -233,8 +234,7 @@ def build_nodes(names, ticks: int, bag: Path | None, context=None, raw: bool = F
     class Recorder(Node):
         def __init__(self):
             super().__init__("recorder", context=context)
-            self.writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
-            self.writer.open()
+            self.writer = open_bag_writer(bag)
             store = typestore()
             for entry in topics.TOPICS:
                 if entry.name == topics.DIAGNOSTICS:

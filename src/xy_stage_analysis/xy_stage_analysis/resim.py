@@ -24,11 +24,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2 import StoragePlugin, Writer
 
 from contour_planner.contours import APPROACH_CONTOUR
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, bag_qos, deserializer, typestore
+from xy_stage_analysis.bag_writer import open_bag_writer
 from xy_stage_analysis.batch import COLUMN, column, simulate_reference
 from xy_stage_analysis.files import write_json_atomic
 from xy_stage_analysis.metrics import METRIC, SUMMARY_METRICS
@@ -107,8 +107,7 @@ def write_trace_bag(bag_path: Path, trace: np.ndarray, setpoints: RecordedSetpoi
     plants = {a: preset.plant(a) for a in topics.AXES}
     velocity = {a: measured_velocity(trace, a, plants[a], ts) for a in topics.AXES}
     units = {a: preset.controller(a, controller).length_unit for a in topics.AXES}
-    writer = Writer(bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.open()
+    writer = open_bag_writer(bag_path)
     try:
         conn = {t.name: writer.add_connection(t.name, t.type, typestore=store,
                                               offered_qos_profiles=[bag_qos(t.name)])

@@ -18,19 +18,18 @@ from __future__ import annotations
 from pathlib import Path
 
 from rclpy.node import Node
-from rosbags.rosbag2 import StoragePlugin, Writer
 
 from stage_contract import topics
 from stage_contract.ros import message_class, topic_qos
 from xy_stage_analysis.bag import bag_qos, stamp_of_cdr, typestore
+from xy_stage_analysis.bag_writer import open_bag_writer
 
 
 class RecorderNode(Node):
     def __init__(self, bag_path: Path, sink=None, **kwargs):
         super().__init__(topics.RECORDER_NODE, **kwargs)
         self.bag_path = Path(bag_path)
-        self.writer = Writer(self.bag_path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        self.writer = open_bag_writer(self.bag_path)
         self.sink = sink
         self.counts: dict[str, int] = {}
         self.closed = False
