@@ -511,17 +511,16 @@ def test_no_space_for_params_leaves_nothing(short_preset, tmp_path, monkeypatch,
 def test_no_space_for_the_bag_fails_the_run_in_one_line(short_preset, tmp_path, monkeypatch,
                                                        capfd):
     # capfd, not capsys: the EventsExecutor enables faulthandler on the real stderr
-    from rosbags.rosbag2 import Writer
-
+    from xy_stage_analysis.bag_writer import BagWriter      # the recorder's writer
     from xy_stage_bringup.cli import main
-    original, written = Writer.write, []
+    original, written = BagWriter.write, []
 
     def fills_up(self, *args):
         written.append(1)
         if len(written) > 500:                       # part way through the contour
             raise no_space()
         return original(self, *args)
-    monkeypatch.setattr(Writer, "write", fills_up)
+    monkeypatch.setattr(BagWriter, "write", fills_up)
     out = tmp_path / "run"
     assert main(["run", "--preset", str(short_preset), "--out", str(out), "--rerun", "file"]) == 1
     captured = capfd.readouterr()
