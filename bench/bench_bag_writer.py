@@ -6,9 +6,10 @@ Each run writes ``ticks`` ticks of the project's seven messages per tick (/clock
 /joint_states, /setpoint, /x|y/command, /x|y/controller_state: the same types, QoS and
 CDR sizes as a run's, serialised once with the project's typestore) into a fresh MCAP bag,
 timing every ``write`` call. The two writers run interleaved (A B A B ...), so both see
-the same machine load; the table gives the median over the repeats of the mean per
-message, the 99.9th percentile, and the worst single write (a chunk close) with the
-number of chunks. Compare the two columns of one run, not runs of different machines.
+the same machine load; the table gives the medians over the repeats of the mean per
+message, of the 99.9th percentile and of the worst single write (a chunk close), the
+worst write of all repeats, and the number of chunks. Compare the two rows of one run, not
+runs of different machines.
 """
 from __future__ import annotations
 
@@ -99,11 +100,12 @@ def main() -> None:
     print(f"$ {' '.join([Path(sys.executable).name] + sys.argv)}")
     print(f"{args.ticks} ticks x {len(messages)} messages ({sizes}); "
           f"{args.repeats} repeats interleaved, {os.cpu_count()} cores")
-    print(f"{'writer':<16}{'us/message':>12}{'p99.9 us':>10}{'worst us':>10}{'chunks':>8}"
-          "   (median of the repeats; worst: max)")
+    print(f"{'writer':<16}{'us/message':>12}{'p99.9 us':>10}{'worst us':>10}{'max us':>10}"
+          f"{'chunks':>8}   (medians of the repeats; max: the worst write of all)")
     for name, runs in results.items():
         print(f"{name:<16}{statistics.median(r['mean_us'] for r in runs):>12.2f}"
               f"{statistics.median(r['p999_us'] for r in runs):>10.1f}"
+              f"{statistics.median(r['worst_us'] for r in runs):>10.0f}"
               f"{max(r['worst_us'] for r in runs):>10.0f}{runs[0]['chunks']:>8}")
     base, lean = ([statistics.median(r["mean_us"] for r in results[n]) for n in WRITERS])
     print(f"BagWriter / rosbags per message: {lean / base:.2f}")

@@ -13,9 +13,9 @@ with three changes, all for the 1 kHz loop that records every message of a run (
   writes it field by field, message by message (most of the cost of a chunk close).
 
 Measured with ``bench/bench_bag_writer.py`` (the project's 7 messages a tick, 20 000
-ticks, 2-core machine): rosbags 4.0-4.3 µs a message and a worst single write (its 1 MiB
-chunk close, every ~1360 ticks) of 9-14 ms; this writer 1.5 µs a message and a worst
-write of 0.25-0.5 ms (a 64 KiB chunk close, every ~80 ticks, typically 0.12 ms). In a
+ticks, 2-core machine, both interleaved): rosbags 4.0-4.3 µs a message, its worst single
+write (a 1 MiB chunk close, every ~1250 ticks) 7-14 ms; this writer 1.5 µs a message, its
+worst write 0.4-1 ms (a 64 KiB chunk close, every ~80 ticks, typically 0.12 ms). In a
 real-time run rosbags' chunk closes had been seven of its eight deadline misses.
 
 The output equals rosbags' writer byte for byte, given the same chunk threshold (the
