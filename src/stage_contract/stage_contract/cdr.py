@@ -1,4 +1,4 @@
-"""CDR bytes of the graph's per-tick messages, without message objects (design.md §3.4).
+"""CDR bytes of the graph's per-tick messages, without message objects (design.md §3.1).
 
 Every tick carries seven messages and fifteen deliveries; building and reading an rclpy
 message object per delivery is most of what a tick costs in Python. The nodes therefore

@@ -75,6 +75,11 @@ class StageNode(Node):
         self.stats = drive.TickStatistics()
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
         self.max_ticks = p["max_ticks"]        # 0: no end
+        # Real time: the diagnostics of a tick go out once both axes have answered it, in
+        # the idle time before the next deadline, not between its state and the answers
+        # (building, recording and reading them costs a few hundred us); on_watchdog
+        # sends them anyway when none went out for 100 ms
+        self.diagnostics_due = False
 
         self.clock_encoder = cdr.ClockEncoder()
         self.state_encoder = cdr.JointStateEncoder(self.joint_names)
@@ -166,6 +171,9 @@ class StageNode(Node):
                 self.stats.latencies_ns.append(now - sent)
             if axis not in self.newest or tick >= self.newest[axis][0]:
                 self.newest[axis] = (tick, current)
+            if self.diagnostics_due and len(self.newest) == len(AXES) \
+                    and all(answer[0] >= self.tick for answer in self.newest.values()):
+                self.publish_diagnostics()
             return
         if tick != self.tick or self.finished:
             return          # an answer to another tick: not the one we wait for
@@ -241,7 +249,10 @@ class StageNode(Node):
                     del self.published_wall_ns[old]
         self.state_pub.publish(state)
         if tick % self.diag_every == 0:
-            self.publish_diagnostics()
+            if self.mode == "realtime":
+                self.diagnostics_due = True     # once this tick is answered (on_command)
+            else:
+                self.publish_diagnostics()
 
     def measured_force(self, axis: str) -> float:
         """Effort of the JointState: Kt i_q of the current the axis actually carries [N]."""
@@ -270,6 +281,7 @@ class StageNode(Node):
     last_diag_wall_ns = 0
 
     def publish_diagnostics(self) -> None:
+        self.diagnostics_due = False
         self.last_diag_wall_ns = time.monotonic_ns()
         msg = DiagnosticArray()
         if self.mode == "realtime" and not self.started:
