@@ -190,3 +190,13 @@ def test_the_bag_lists_the_qos_the_ros_profiles_offer():
                                           int(profile.reliability), int(profile.durability),
                                           int(profile.liveliness)), topic.name
         assert qos.deadline == qos.lifespan == QosTime(0, 0)
+
+
+def test_stamp_of_cdr_reads_either_byte_order():
+    import struct
+
+    from xy_stage_analysis.bag import stamp_of_cdr
+    for sec, nanosec in ((0, 0), (1234, 567_000_000), (-3, 999_999_999), (2**31 - 1, 1)):
+        little = b"\x00\x01\x00\x00" + struct.pack("<iI", sec, nanosec) + b"\x00" * 8
+        big = b"\x00\x00\x00\x00" + struct.pack(">iI", sec, nanosec) + b"\x00" * 8
+        assert stamp_of_cdr(little) == stamp_of_cdr(big) == sec * 1_000_000_000 + nanosec

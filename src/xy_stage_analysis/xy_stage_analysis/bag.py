@@ -72,13 +72,13 @@ def bag_qos(topic: str) -> Qos:
                liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
 
 
+_STAMP_LE, _STAMP_BE = struct.Struct("<iI"), struct.Struct(">iI")
+
+
 def stamp_of_cdr(data: bytes) -> int:
     """The leading builtin_interfaces/Time of a CDR message (every recorded type starts
-    with a header stamp or, for /clock, the time itself), in ns."""
-    little = data[1] == 1
-    order = "little" if little else "big"
-    sec = int.from_bytes(data[4:8], order, signed=True)
-    nanosec = int.from_bytes(data[8:12], order)
+    with a header stamp or, for /clock, the time itself), in ns; either byte order."""
+    sec, nanosec = (_STAMP_LE if data[1] == 1 else _STAMP_BE).unpack_from(data, 4)
     return sec * 1_000_000_000 + nanosec
 
 

@@ -42,22 +42,28 @@ class RecorderNode(Node):
                                                     offered_qos_profiles=[bag_qos(topic)])
             wants = sink is not None and topic in sink.topics
             self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(entry.type), topic,
-                lambda data, c=connection, t=topic, w=wants: self.on_message(c, t, data, w),
+                message_class(entry.type), topic, self.recording_callback(connection, topic, wants),
                 topic_qos(topic), raw=True)
             self.counts[topic] = 0
 
-    def on_message(self, connection, topic: str, data: bytes, to_sink: bool) -> None:
-        if self.closed or self.error is not None:
-            return
-        try:
-            self.writer.write(connection, stamp_of_cdr(data), data)
-        except OSError as exc:
-            self.fail(exc)
-            return
-        self.counts[topic] += 1
-        if to_sink:
-            self.sink.add(topic, data)
+    def recording_callback(self, connection, topic: str, to_sink: bool):
+        """The raw callback of one topic: its bytes into the bag under their own stamp
+        (and to the sink if it asked for the topic). One closure per topic, with what it
+        needs at hand: it runs 7 times a tick."""
+        write, counts = self.writer.write, self.counts
+
+        def on_message(data: bytes) -> None:
+            if self.closed or self.error is not None:
+                return
+            try:
+                write(connection, stamp_of_cdr(data), data)
+            except OSError as exc:
+                self.fail(exc)
+                return
+            counts[topic] += 1
+            if to_sink:
+                self.sink.add(topic, data)
+        return on_message
 
     def publisher_counts(self) -> dict[str, int]:
         return {t: s.get_publisher_count() for t, s in self.subscriptions_by_topic.items()}
