@@ -62,3 +62,22 @@ def test_nan_state_is_answered_with_zero_current(harness):
         assert harness.spin_until(lambda: len(commands) == tick + 1)
     assert commands[0].current == 0.0 and commands[0].tick == 0
     assert commands[1].current > 0.0 and commands[1].tick == 1     # lagging: push forward
+
+
+def test_a_state_sent_again_gets_the_same_answer_again(harness):
+    harness.add(ControllerNode, {"axis": "x", "controller": "sat"}, namespace="/x")
+    tester = harness.node("tester")
+    commands = []
+    tester.create_subscription(AxisCommand, "/x/command", commands.append, COMMAND_QOS)
+    setpoints = tester.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
+    states = tester.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    assert harness.spin_until(lambda: states.get_subscription_count() > 0)
+    setpoints.publish(ContourSetpoint(tick=0, x=0.001, last=True))
+    harness.spin_until(lambda: False, timeout=0.3)
+    state = JointState(name=["x", "y"], position=[0.0, 0.0], velocity=[0.0, 0.0])
+    for expected in (1, 2):
+        states.publish(state)
+        assert harness.spin_until(lambda: len(commands) == expected)
+    first, again = commands
+    assert (again.tick, again.current, again.force) == (first.tick, first.current, first.force)
+    assert first.current != 0.0

@@ -108,6 +108,24 @@ def test_command_timeout_in_lockstep(harness):
     assert "command timeout: no answer to tick" in fake.faults()[0]
 
 
+def test_an_unanswered_state_is_sent_again(harness):
+    """A lost answer (a publisher not yet matched, with one process per node) is asked for
+    again, and the first state may wait longer than the command timeout for its answer."""
+    stage, fake = start(harness, lambda a, k: 0.0, auto_enable=True, command_timeout=0.3)
+    fake.answer = False
+    assert harness.spin_until(lambda: len(fake.states) >= 3, timeout=5.0)   # tick 0, again
+    assert {topics.stamp_ns(s.header.stamp) for s in fake.states} == {0}
+    harness.spin_until(lambda: False, timeout=0.4)          # past the command timeout
+    assert not fake.faults()
+    fake.answer = True
+    assert harness.spin_until(lambda: len({topics.stamp_ns(s.header.stamp)
+                                           for s in fake.states}) > 50)
+    assert not fake.faults()
+    fake.answer = False                                    # later ticks keep the timeout
+    assert harness.spin_until(lambda: fake.faults(), timeout=5.0)
+    assert "command timeout: no answer to tick" in fake.faults()[0]
+
+
 def test_stage_parameters_are_declared_with_ranges(harness):
     stage = harness.add(StageNode, {"expected_subscribers": 1})
     described = stage.describe_parameters(["x.mass", "mode", "substeps"])

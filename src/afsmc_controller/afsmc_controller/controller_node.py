@@ -55,6 +55,7 @@ class ControllerNode(Node):
         self.last_setpoint: tuple[int, tuple[float, float, float]] | None = None
         self.waiting: bytes | None = None
         self.answered = -1
+        self.last_command: bytes | None = None      # the answer to tick ``answered``
         self.joint_names: tuple[str, ...] | None = None    # the names joint_index is of
         self.joint_index = 0
         self.joint_states = cdr.JointStateDecoder()
@@ -144,6 +145,8 @@ class ControllerNode(Node):
             return
         tick = topics.tick_of(stamp, self.sample_ns)
         if tick <= self.answered:
+            if tick == self.answered and self.last_command is not None:
+                self.command_pub.publish(self.last_command)   # the stage asks again (lockstep)
             return
         if names is not self.joint_names and not self.find_joint(names, positions, velocities):
             return
@@ -165,8 +168,8 @@ class ControllerNode(Node):
             u = e = e_dot = s = f_hat = g_hat = u_p = 0.0
         compute = time.perf_counter() - start
         self.answered = tick
-        self.command_pub.publish(self.command_encoder.encode(stamp, tick, u,
-                                                             self.force_constant * u))
+        self.last_command = self.command_encoder.encode(stamp, tick, u, self.force_constant * u)
+        self.command_pub.publish(self.last_command)
         unit = self.params.length_unit
         norm_f, norm_g, norm_p = self.theta_norms(self.adaptive)
         self.state_pub.publish(self.state_encoder.encode(

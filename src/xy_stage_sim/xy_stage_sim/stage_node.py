@@ -307,7 +307,9 @@ class StageNode(Node):
                 self.start()
             return
         if self.mode == "lockstep" and not self.finished:
-            if self.progress.expired(now) and self.fault is None:
+            self.resend_unanswered(now)
+            first = self.tick == 0 and self.progress.age_ns(now) < self.FIRST_ANSWER_TIMEOUT_NS
+            if self.progress.expired(now) and self.fault is None and not first:
                 missing = [a for a in AXES if a not in self.pending]
                 self.set_fault(drive.Fault(
                     drive.FaultKind.COMMAND_TIMEOUT,
@@ -315,6 +317,31 @@ class StageNode(Node):
                     f"{', '.join(missing)} within {self.progress.age_ns(now) / 1e9:.2f} s"))
             if self.fault:
                 self.coast()
+
+    # Lockstep: a state that has waited this long for its answers is sent again. A
+    # controller in another process can match the stage's state subscription before its
+    # command publisher has matched the stage's command subscription (discovery runs each
+    # way on its own); its answer to the first state then reaches the recorder but not
+    # the stage, and volatile QoS never delivers it later. A controller answers a state it
+    # has answered already with the same command again. (It comes before the command
+    # timeout, 1 s by default.)
+    # The answers to the first state get longer: a node that has just started can take
+    # a second or more to discover the stage's publisher (measured here with one process
+    # per node); the state goes out again every RESEND_AFTER_NS meanwhile.
+    RESEND_AFTER_NS = 200_000_000
+    FIRST_ANSWER_TIMEOUT_NS = 10_000_000_000
+    resent_at_ns = 0
+
+    def resend_unanswered(self, now: int) -> None:
+        if self.fault is not None or self.progress.age_ns(now) < self.RESEND_AFTER_NS \
+                or now - self.resent_at_ns < self.RESEND_AFTER_NS:
+            return
+        self.resent_at_ns = now
+        missing = [a for a in AXES if a not in self.pending]
+        self.get_logger().warning(f"no answer to tick {self.tick} from axis "
+                                  f"{', '.join(missing)} after "
+                                  f"{self.progress.age_ns(now) / 1e9:.2f} s: state sent again")
+        self.publish_state()
 
     def coast(self) -> None:
         """Lockstep with a fault: step with zero current until every axis has stopped."""
