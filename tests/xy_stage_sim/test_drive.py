@@ -131,6 +131,11 @@ def test_tick_statistics_count_late_and_missing_answers():
     assert summary["latency_max_us"] == 2000.0
     assert summary["latency_p50_us"] == pytest.approx(1000.5)
     assert stats.summary(0.001, live=True)["latency_p50_us"] == pytest.approx(1500.5)  # newest 1000
+    stats.latencies_ns += [1000 * k for k in range(2001, 3000)]   # 999 new ones:
+    assert stats.summary(0.001, live=True)["latency_p50_us"] == pytest.approx(1500.5)  # as was
+    stats.latencies_ns.append(3_000_000)                          # the 1000th: worked out anew
+    assert stats.summary(0.001, live=True)["latency_p50_us"] == pytest.approx(2500.5)
+    assert stats.summary(0.001)["latency_p50_us"] == pytest.approx(1500.5)   # the whole run
     assert set(summary) <= set(drive.STATISTICS)
 
 

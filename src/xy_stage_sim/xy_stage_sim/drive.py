@@ -285,7 +285,9 @@ class TickStatistics:
     ``count_answer`` is called at each deadline per axis: the command the drive holds
     either answers the last state, is older (late) or there is none (missing). ``summary``
     is what the run's ``realtime`` summary and the drive's diagnostics carry."""
-    LIVE_WINDOW = 1000          # live: percentiles of the newest samples only (1 kHz path)
+    LIVE_WINDOW = 1000          # live: percentiles of the newest samples only (1 kHz path),
+    #                             worked out again once this many new ones have come (a
+    #                             percentile of 1000 samples costs ~0.1 ms: not every 0.1 s)
 
     def __init__(self, answers_per_tick: int = len(AXES)):
         self.answers_per_tick = answers_per_tick
@@ -296,6 +298,8 @@ class TickStatistics:
         self.latencies_ns: list[int] = []
         self.started_ns = 0
         self.finished_ns = 0
+        self.live_percentiles = (None, None, None)
+        self.live_counted = 0       # len(latencies_ns) when live_percentiles were worked out
 
     def count_answer(self, answered_tick: int | None, tick: int) -> None:
         """At the deadline after ``tick``: the held command answers ``answered_tick``."""
@@ -314,10 +318,17 @@ class TickStatistics:
         return self.late_commands + self.missing_commands
 
     def summary(self, sample_time: float, live: bool = False) -> dict:
-        """``live``: latency percentiles of the last LIVE_WINDOW samples only."""
+        """``live``: latency percentiles of the last LIVE_WINDOW samples only, as they were
+        when they were last worked out (at most LIVE_WINDOW samples ago)."""
         wall = max(self.finished_ns - self.started_ns, 1) / 1e9
-        latencies = self.latencies_ns[-self.LIVE_WINDOW:] if live else self.latencies_ns
-        p50, p99, worst = percentiles_us(latencies, 1e-3)
+        if live:
+            count = len(self.latencies_ns)
+            if count - self.live_counted >= self.LIVE_WINDOW or (count and not self.live_counted):
+                self.live_percentiles = percentiles_us(self.latencies_ns[-self.LIVE_WINDOW:], 1e-3)
+                self.live_counted = count
+            p50, p99, worst = self.live_percentiles
+        else:
+            p50, p99, worst = percentiles_us(self.latencies_ns, 1e-3)
         misses = self.deadline_count()
         answers = max(self.ticks * self.answers_per_tick, 1)
         return {
