@@ -80,3 +80,33 @@ def test_param_list_and_describe(graph):
     describe = observer.create_client(DescribeParameters, "/stage/describe_parameters")
     (d,) = h.call(describe, DescribeParameters.Request(names=["y.static_friction"])).descriptors
     assert "static" in d.description and d.floating_point_range[0].to_value == 1e4
+
+
+def test_typed_subscribers_see_the_messages_the_nodes_write_as_bytes(graph):
+    """What `ros2 topic echo` does: a typed subscription on each per-tick topic gets
+    messages that make sense (the nodes publish CDR bytes from stage_contract.cdr)."""
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    from stage_contract import topics
+    from stage_contract.ros import COMMAND_QOS, SETPOINT_QOS, STATE_QOS
+    from stage_interfaces.msg import AxisCommand, ContourSetpoint, ControllerState
+    h, observer = graph
+    got = {name: [] for name in ("state", "setpoint", "command", "controller_state")}
+    observer.create_subscription(JointState, topics.JOINT_STATES, got["state"].append, STATE_QOS)
+    observer.create_subscription(ContourSetpoint, topics.SETPOINT, got["setpoint"].append,
+                                 SETPOINT_QOS)
+    observer.create_subscription(AxisCommand, "/y/command", got["command"].append, COMMAND_QOS)
+    observer.create_subscription(ControllerState, "/y/controller_state",
+                                 got["controller_state"].append, COMMAND_QOS)
+    enable = observer.create_client(SetBool, topics.ENABLE_SERVICE)
+    assert h.call(enable, SetBool.Request(data=True)).success
+    assert h.spin_until(lambda: all(len(v) > 20 for v in got.values()))
+    state, setpoint = got["state"][-1], got["setpoint"][0]
+    assert list(state.name) == ["x", "y"] and len(state.position) == len(state.effort) == 2
+    assert setpoint.tick == 0 and setpoint.contour == "star" and not setpoint.last
+    ticks = [c.tick for c in got["command"][:20]]
+    assert ticks == list(range(ticks[0], ticks[0] + 20))
+    last = got["controller_state"][-1]
+    assert (last.axis, last.controller) == ("y", "afsmc") and last.g_hat > 0
+    assert last.current == next(c.current for c in got["command"] if c.tick == last.tick)
