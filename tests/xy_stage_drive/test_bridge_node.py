@@ -16,7 +16,6 @@ from std_srvs.srv import SetBool
 
 from stage_contract import topics
 from stage_contract.ros import STATE_QOS
-from stage_interfaces.msg import AxisCommand
 from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_drive.bridge_node import DriveBridgeNode
@@ -99,7 +98,7 @@ def answer(bridge, tick):
     """Both controllers answer the state of drive tick ``tick``."""
     wire = bridge.origin_ns // bridge.sample_ns + tick
     for axis in topics.AXES:
-        bridge.on_command(axis, AxisCommand(tick=wire, current=0.0, force=0.0))
+        bridge.on_command(axis, wire, 0.0, 0.0)
 
 
 def test_a_backlog_of_states_is_published_as_its_newest_only(rig):
@@ -155,21 +154,30 @@ def test_states_that_no_controller_answers_are_all_published(rig):
     assert ticks_of(bridge, seen) == [0, 1, 2, 3, 4]
 
 
-def test_the_executor_sleeps_until_the_next_state_is_due(rig):
+def test_the_grid_timer_follows_the_drives_tick_grid(rig):
+    """The grid timer's period puts its calls GRID_EARLY_S before the drive's states are
+    due, whatever phase it started with; a state is overdue only until it is periods late
+    (a silent drive is not polled for)."""
     harness, drive, bridge, seen = rig
-    assert bridge.next_wakeup() == bridge.IDLE_POLL_S     # no state yet: look often
+    ts = bridge.sample_ns
+    assert bridge.grid_period_ns(12_345) == ts            # no state yet: Ts, any phase
+    assert not bridge.overdue(time.monotonic_ns())
     drive.send_states(bridge, [50])
     serve(bridge)
     assert bridge.arrival_ns is not None
+    early = int(bridge.GRID_EARLY_S * 1e9)
+    bridge.arrival_ns = 7 * ts + early                   # the drive's grid: 0 (mod Ts)
+    assert bridge.grid_period_ns(1000 * ts) == ts          # on the grid already
+    assert bridge.grid_period_ns(1000 * ts + 100_000) == ts - 100_000   # late: shorter
+    assert bridge.grid_period_ns(1000 * ts - 100_000) == ts + 100_000   # early: longer
+    for offset in range(0, ts, ts // 7):                  # by half a period at most
+        assert ts // 2 <= bridge.grid_period_ns(offset) <= ts + ts // 2
     now = time.monotonic_ns()
-    bridge.arrival_ns = now - 50 * bridge.sample_ns       # as if state 50 arrived just now
-    wait = bridge.next_wakeup()
-    elapsed = (time.monotonic_ns() - now) / 1e9
-    assert bridge.sample_time - bridge.WAKE_EARLY_S - elapsed - 1e-6 <= wait <= bridge.sample_time
-    bridge.arrival_ns -= bridge.sample_ns                 # its successor is due: look soon
-    assert bridge.next_wakeup() == bridge.POLL_S
-    bridge.arrival_ns -= 5 * bridge.sample_ns             # periods overdue: a silent drive
-    assert bridge.next_wakeup() == bridge.IDLE_POLL_S
+    bridge.arrival_ns = now - 50 * ts                     # as if state 50 arrived just now
+    bridge.next_due_ns = bridge.arrival_ns + 51 * ts
+    assert not bridge.overdue(now)
+    assert bridge.overdue(now + ts)                       # its successor is due
+    assert not bridge.overdue(now + 5 * ts)               # periods overdue: a silent drive
     drive.send_states(bridge, [51])                       # an arrival later than the estimate
     before = bridge.arrival_ns                            # moves it by DRIFT_NS only
     serve(bridge)

@@ -27,11 +27,12 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from stage_contract import topics
+from stage_contract import cdr, topics
 from stage_contract.ros import (COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS,
                                 declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
@@ -150,7 +151,8 @@ class DriveBridgeNode(Node):
         self.first_tick: int | None = None
         self.last_setpoint_tick: int | None = None   # the setpoint marked last (wire tick)
         self.drive_tick = 0
-        self.newest: dict[str, AxisCommand] = {}
+        self.newest: dict[str, tuple[int, float]] = {}   # axis: (wire tick, current) of
+                                                          # its newest command
         self.pending = None                # (state, received_ns): the newest, not yet published
         self.arrival_ns: int | None = None  # monotonic time of the drive's tick 0 arriving
         self.next_due_ns = 0               # no state can be there before (from arrival_ns)
@@ -167,18 +169,28 @@ class DriveBridgeNode(Node):
         self.stats = BridgeStats()
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
         self.diag_period = -1           # tick // diag_every of the last report
-        self.state_msg = JointState(name=list(p["joint_names"]))
+        # the per-tick topics as CDR bytes (``stage_contract.cdr``), as the stage's: no
+        # message object is built or read per state or command
+        self.state_encoder = cdr.JointStateEncoder(p["joint_names"])
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
         for a in topics.AXES:
             self.create_subscription(AxisCommand, topics.command_topic(a),
-                                     lambda m, a=a: self.on_command(a, m), COMMAND_QOS)
+                                     lambda data, a=a: self.on_command_cdr(a, data),
+                                     COMMAND_QOS, raw=True)
         self.setpoints = drive.SetpointBuffer()      # by wire tick
-        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint, SETPOINT_QOS)
+        self.create_subscription(ContourSetpoint, topics.SETPOINT, self.on_setpoint_cdr,
+                                 SETPOINT_QOS, raw=True)
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.create_timer(0.01, self.on_watchdog)
         self.running = True
+        # the socket is served by two steady-clock timers in the executor's own loop (see
+        # on_grid): one on the drive's tick grid, one polling while a state is overdue
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.grid_timer = self.create_timer(self.sample_time, self.on_grid, clock=steady)
+        self.poll_timer = self.create_timer(self.POLL_S, self.on_poll, clock=steady)
+        self.poll_timer.cancel()
         self.hello(time.monotonic_ns())
         self.get_logger().info(f"bridge to {p['drive_address']} (expecting drive "
                                f"{p['expected_drive_id']!r}, {self.key_source}), disabled "
@@ -295,33 +307,81 @@ class DriveBridgeNode(Node):
             self.received_ns.clear()
         self.send()                          # the first command: the drive switches to us
 
-    # The socket is served from the spinning thread: the spin loop waits at most
-    # ``next_wakeup()`` in the executor and then calls ``service()``. No receive thread: one
-    # blocked in poll() that woke the executor when a datagram came was measured worse here
-    # (p50 2.3 ms instead of 1.75 ms on a loaded machine): its GIL hand-overs stall the
-    # spinning thread exactly when it is busy.
-    POLL_S = 0.00005         # the wait while a state is due (an executor turn is ~0.12 ms)
-    IDLE_POLL_S = 0.0002     # ... while none is expected yet, or the drive is silent
-    WAKE_EARLY_S = 0.00015   # wake this long before it is due (the executor oversleeps)
+    # The socket is served from the spinning thread by two steady-clock timers, so that the
+    # executor's own C++ loop runs the whole graph with no Python turn per event (a loop of
+    # ``spin_once`` + ``service()`` per event, as before, cost ~65 us per entry, 10-20
+    # entries a tick). ``grid_timer`` has the period of the drive's ticks and its phase:
+    # it calls just as the drive's next state is due (its states come on its own 1 kHz
+    # grid, at ``arrival_ns + tick * Ts``), GRID_EARLY_S ahead (its calls come ~60-90 us
+    # after their time), and then waits in select() for the datagram, at most until
+    # ARRIVAL_WAIT_S after it was due: the kernel wakes the thread as it arrives (a timer
+    # alone read the states 80 us after they came, p50). A phase error is corrected by the
+    # period of one call (``grid_period_ns``). Should the state not be there by then,
+    # ``poll_timer`` looks every POLL_S until it is. Neither is ever re-armed per call: this rclpy's
+    # EventsExecutor queues a timer update per ``reset()``, and a timer reset from its own
+    # callback at a short period was dispatched many times per period under load (4 M
+    # calls in a 10 s run). No receive thread: one blocked in poll() that woke the
+    # executor when a datagram came was measured worse (p50 2.3 ms instead of 1.75 ms on
+    # a loaded machine): its GIL hand-overs stall the spinning thread when it is busy.
+    POLL_S = 0.00005         # the polling period while a state is overdue
+    GRID_EARLY_S = 0.0001    # the grid's calls are timed this long before a state is due
+    ARRIVAL_WAIT_S = 0.00015  # ... and wait for it until this long after
+    WAKE_EARLY_S = 0.00002   # a state is read from this long before it is due
     DRIFT_NS = 100           # per state: the arrival estimate follows a drive clock that lags
     LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
     BUDGET = 256             # datagrams read per service() at most: the executor gets its turn
 
-    def next_wakeup(self) -> float:
-        """How long the executor may sleep before service() must look at the socket: until
-        just before the drive's next state is due (its states come on its own 1 kHz grid,
-        at ``arrival_ns + tick * Ts``), then in short steps until it is there. Polling every
-        0.2 ms instead cost ~10 % of a core and ~0.15 ms per state."""
-        if not self.running:
-            return 0.05
+    def grid_period_ns(self, next_call_ns: int) -> int:
+        """The grid timer's period for the call after the one at ``next_call_ns`` (a
+        period set now applies from then on, rcl's rule): Ts, lengthened or shortened by
+        the phase error of that call against ``arrival_ns - GRID_EARLY_S`` (modulo Ts),
+        by half a period at most."""
         if self.arrival_ns is None:
-            return self.IDLE_POLL_S
-        due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
-        wait = (due - time.monotonic_ns()) / 1e9 - self.WAKE_EARLY_S
-        if wait > self.POLL_S:
-            return min(wait, self.sample_time)
-        # due: look in short steps, unless it is periods overdue (a drive gone silent)
-        return self.POLL_S if wait > -2 * self.sample_time else self.IDLE_POLL_S
+            return self.sample_ns
+        target = self.arrival_ns - int(self.GRID_EARLY_S * 1e9)
+        error = (target - next_call_ns) % self.sample_ns
+        if error >= self.sample_ns // 2:
+            error -= self.sample_ns
+        return self.sample_ns + error
+
+    def overdue(self, now_ns: int) -> bool:
+        """The drive's next state is due (not periods overdue: a silent drive)."""
+        return self.arrival_ns is not None and \
+            self.next_due_ns <= now_ns < self.next_due_ns + 2 * self.sample_ns
+
+    def on_grid(self) -> None:
+        """``grid_timer``'s call: wait for the state due (if it is due soon), serve the
+        socket, start polling if the state is not there yet, and keep the grid's phase on
+        the drive's."""
+        if self.running and self.arrival_ns is not None:
+            now = time.monotonic_ns()
+            due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
+            until = due + int(self.ARRIVAL_WAIT_S * 1e9) - now
+            if 0 < until <= int((self.GRID_EARLY_S + self.ARRIVAL_WAIT_S) * 2e9):
+                readable, _, _ = select.select([self.sock], [], [], until / 1e9)
+                if readable:
+                    self.read_states()
+        self.service()
+        if not self.running:
+            return
+        now = time.monotonic_ns()
+        if not self.polling and self.overdue(now):
+            self.polling = True
+            self.poll_timer.reset()
+        until = self.grid_timer.time_until_next_call()
+        if until is not None:
+            period = self.grid_period_ns(now + until)
+            if period != self.grid_timer.timer_period_ns:
+                self.grid_timer.timer_period_ns = period
+
+    polling = False
+
+    def on_poll(self) -> None:
+        """``poll_timer``'s call: serve the socket until the overdue state is there."""
+        self.service()
+        if not self.running or not self.overdue(time.monotonic_ns()):
+            self.polling = False
+            self.poll_timer.cancel()
 
     def service(self) -> None:
         """Read the datagrams that have arrived, check and count each, keep the newest
@@ -337,13 +397,16 @@ class DriveBridgeNode(Node):
         again at the next one. The simulated stage follows the same rule: a deadline served
         late is skipped, never caught up. Held-back states are counted as superseded, and
         the ticks they stood for as missing commands."""
-        # This runs after every executor turn (10-20 a tick): nothing to read before the
-        # drive's next state is due, and then poll(0) first (~2 us when the socket is
-        # empty; a recv that raises costs ~10 us)
+        # Nothing to read before the drive's next state is due, and then poll(0) first
+        # (~2 us when the socket is empty; a recv that raises costs ~10 us)
         if not self.running:
             return
         if time.monotonic_ns() >= self.next_due_ns:
             self.read_states()
+        self.publish_pending()
+
+    def publish_pending(self) -> None:
+        """Publish the state kept in ``pending``, unless the one in flight holds it."""
         if self.pending is not None and not self.in_flight():
             state, received = self.pending
             self.pending = None
@@ -463,13 +526,11 @@ class DriveBridgeNode(Node):
                         and self.origin_ns // self.sample_ns + state.tick
                         >= self.last_setpoint_tick)):
                 self.finished = just_finished = True
-            msg = self.state_msg
-            topics.set_stamp(msg.header.stamp, self.origin_ns + state.tick * self.sample_ns)
-            msg.position = state.position
-            msg.velocity = state.velocity
             force_constant = self.params["force_constant"]
-            msg.effort = [force_constant * c for c in state.current]
-        self.state_pub.publish(msg)       # first: the controllers are waiting for it
+            data = self.state_encoder.encode(self.origin_ns + state.tick * self.sample_ns,
+                                             state.position, state.velocity,
+                                             [force_constant * c for c in state.current])
+        self.state_pub.publish(data)      # first: the controllers are waiting for it
         with self.lock:
             self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
                                        state.position)
@@ -479,10 +540,15 @@ class DriveBridgeNode(Node):
             self.publish_diagnostics()
 
     # ------------------------------------------------------------------ ROS side
-    def on_setpoint(self, msg: ContourSetpoint) -> None:
-        self.setpoints.put(msg.tick, msg.x, msg.y)
-        if msg.last and self.params["finish_on_last_setpoint"]:
-            self.last_setpoint_tick = msg.tick          # a wire tick, as the setpoints'
+    def on_setpoint_cdr(self, data: bytes) -> None:
+        """A /setpoint as CDR bytes (a raw subscription)."""
+        _, tick, x, y, _, _, _, _, _, last = cdr.decode_setpoint(data)
+        self.on_setpoint(tick, x, y, last)
+
+    def on_setpoint(self, tick: int, x: float, y: float, last: bool) -> None:
+        self.setpoints.put(tick, x, y)
+        if last and self.params["finish_on_last_setpoint"]:
+            self.last_setpoint_tick = tick              # a wire tick, as the setpoints'
 
     def check_following_error(self, wire_tick: int, position) -> None:
         if not self.enabled or self.bridge_fault:
@@ -493,19 +559,35 @@ class DriveBridgeNode(Node):
             self.set_fault(fault)
             self.send()
 
-    def on_command(self, axis: str, msg: AxisCommand) -> None:
-        if drive.command_fault(axis, msg.current, msg.force, self.params["current_limit"]):
+    def on_command_cdr(self, axis: str, data: bytes) -> None:
+        """An axis's command as CDR bytes (a raw subscription); bytes that are no
+        AxisCommand are a bad command, as a NaN is."""
+        try:
+            _, tick, current, force = cdr.decode_command(data)
+        except cdr.CdrError as exc:
             with self.lock:
                 self.set_fault(Fault(FaultKind.BAD_COMMAND,
-                                     f"invalid command on axis {axis}: {msg.current} A"))
+                                     f"invalid command on axis {axis}: {exc}"))
+                self.send()
+            return
+        self.on_command(axis, tick, current, force)
+
+    def on_command(self, axis: str, tick: int, current: float, force: float) -> None:
+        """A controller's command for drive tick ``tick`` (a wire tick); forwarded once both
+        axes answered the same state; the state held back meanwhile (``service``) goes out
+        as soon as the one in flight is answered."""
+        if drive.command_fault(axis, current, force, self.params["current_limit"]):
+            with self.lock:
+                self.set_fault(Fault(FaultKind.BAD_COMMAND,
+                                     f"invalid command on axis {axis}: {current} A"))
                 self.send()
             return
         with self.lock:
-            self.newest[axis] = msg
+            self.newest[axis] = (tick, current)
             if self.origin_ns is None or len(self.newest) < len(topics.AXES):
                 return
             wire_origin = self.origin_ns // self.sample_ns
-            ticks = {a: self.newest[a].tick - wire_origin for a in topics.AXES}
+            ticks = {a: self.newest[a][0] - wire_origin for a in topics.AXES}
             if ticks["x"] != ticks["y"]:
                 return                       # wait until both axes answered the same tick
             if ticks["x"] + self.LATE_TICKS < self.drive_tick:
@@ -513,7 +595,7 @@ class DriveBridgeNode(Node):
                 return
             self.command_watchdog.feed(time.monotonic_ns())
             self.commands_flowing = self.commands_flowing or self.enabled
-            self.last_currents = (self.newest["x"].current, self.newest["y"].current)
+            self.last_currents = (self.newest["x"][1], self.newest["y"][1])
             self.last_command_tick = ticks["x"]
             self.send(self.last_currents, ticks["x"])
             if self.first_tick is None and self.enabled:
@@ -525,6 +607,7 @@ class DriveBridgeNode(Node):
             if self.enabled and not self.finished and received is not None:
                 self.stats.commands_sent += 1
                 self.stats.latencies_ns.append(time.monotonic_ns() - received)
+        self.publish_pending()         # a state held back for this answer: out now
 
     def on_enable(self, request, response):
         with self.lock:
@@ -619,6 +702,8 @@ class DriveBridgeNode(Node):
             self.enabled = False
             self.send()
         self.running = False
+        self.grid_timer.cancel()
+        self.poll_timer.cancel()
         self.sock.close()
 
 
