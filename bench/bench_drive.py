@@ -79,6 +79,8 @@ def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
     return {"outcome": s["outcome"], "fault": s["fault"], "ATE_um": s.get("ATE_um"),
             # the drive's view: deadlines served without the answer to the last state
             "drive_stale_rate": drive_stats.get("stale_tick_rate"),
+            "drive_state_lateness_p50_us": drive_stats.get("state_lateness_p50_us"),
+            "drive_state_lateness_p99_us": drive_stats.get("state_lateness_p99_us"),
             **{k: rt.get(k) for k in ("tick_rate_hz", "deadline_miss_rate", "late_or_missing_rate",
                                       "latency_p50_us", "latency_p99_us",
                                       "drive_round_trip_p50_us", "drive_round_trip_p99_us",

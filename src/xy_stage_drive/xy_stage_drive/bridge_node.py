@@ -78,6 +78,10 @@ class BridgeStats(drive.TickStatistics):
     them: a tick is a state received, an answer a command forwarded (one for both axes),
     deadline misses are the drive's own; and the network side's counts."""
 
+    # live percentiles (the diagnostics at 10 Hz, from the spinning thread): the newest 250
+    # samples of each, not the drive core's 1000 (two windows of 1000 took ~230 us a report)
+    LIVE_WINDOW = 250
+
     def __init__(self):
         super().__init__(answers_per_tick=1)
         self.bad_packets = 0          # format errors, a tag that fails (forged, corrupted,
@@ -169,6 +173,13 @@ class DriveBridgeNode(Node):
         self.stats = BridgeStats()
         self.diag_every = max(1, int(round(p["diagnostics_period"] / self.sample_time)))
         self.diag_period = -1           # tick // diag_every of the last report
+        # while the controllers answer, a report goes out once the state of its tick is
+        # answered and the next state is not due soon, never between a state and its
+        # answers (a report costs ~0.2-0.4 ms of the spinning thread: it delayed 1 % of
+        # the answers by as much)
+        self.diagnostics_due = False
+        self.diagnostics_due_ns = 0
+        self.prepared_report: tuple[str, str, dict] | None = None
         # the per-tick topics as CDR bytes (``stage_contract.cdr``), as the stage's: no
         # message object is built or read per state or command
         self.state_encoder = cdr.JointStateEncoder(p["joint_names"])
@@ -324,9 +335,12 @@ class DriveBridgeNode(Node):
     # executor when a datagram came was measured worse (p50 2.3 ms instead of 1.75 ms on
     # a loaded machine): its GIL hand-overs stall the spinning thread when it is busy.
     POLL_S = 0.00005         # the polling period while a state is overdue
-    GRID_EARLY_S = 0.0001    # the grid's calls are timed this long before a state is due
+    GRID_EARLY_S = 0.00025   # the grid's calls are timed this long before a state is due
     ARRIVAL_WAIT_S = 0.00015  # ... and wait for it until this long after
     WAKE_EARLY_S = 0.00002   # a state is read from this long before it is due
+    DIAGNOSTICS_SLACK_S = 0.0003   # a report after an answer needs this long until the
+                                   # next state is due ...
+    DIAGNOSTICS_LATE_S = 0.05      # ... unless it is this late already
     DRIFT_NS = 100           # per state: the arrival estimate follows a drive clock that lags
     LATE_TICKS = 50          # a command answering an older state is late: dropped, counted
     BUDGET = 256             # datagrams read per service() at most: the executor gets its turn
@@ -364,6 +378,9 @@ class DriveBridgeNode(Node):
         self.service()
         if not self.running:
             return
+        if self.diagnostics_due and \
+                time.monotonic_ns() - self.diagnostics_due_ns > self.DIAGNOSTICS_LATE_S * 1e9:
+            self.publish_diagnostics()          # no answer with time to spare since
         now = time.monotonic_ns()
         if not self.polling and self.overdue(now):
             self.polling = True
@@ -537,7 +554,11 @@ class DriveBridgeNode(Node):
         period = state.tick // self.diag_every
         if period != self.diag_period or just_finished:
             self.diag_period = period
-            self.publish_diagnostics()
+            if self.commands_flowing and self.enabled and not just_finished:
+                if not self.diagnostics_due:     # once a state is answered (on_command)
+                    self.diagnostics_due, self.diagnostics_due_ns = True, time.monotonic_ns()
+            else:
+                self.publish_diagnostics()
 
     # ------------------------------------------------------------------ ROS side
     def on_setpoint_cdr(self, data: bytes) -> None:
@@ -608,6 +629,14 @@ class DriveBridgeNode(Node):
                 self.stats.commands_sent += 1
                 self.stats.latencies_ns.append(time.monotonic_ns() - received)
         self.publish_pending()         # a state held back for this answer: out now
+        if self.diagnostics_due and \
+                self.next_due_ns - time.monotonic_ns() > self.DIAGNOSTICS_SLACK_S * 1e9:
+            # before the next state is due, in two halves of ~0.15 ms: the report after
+            # one answer, the message after the next
+            if self.prepared_report is None:
+                self.prepared_report = self.report()
+            else:
+                self.publish_diagnostics(self.prepared_report)
 
     def on_enable(self, request, response):
         with self.lock:
@@ -674,7 +703,8 @@ class DriveBridgeNode(Node):
                 else:
                     self.send()
 
-    def publish_diagnostics(self) -> None:
+    def report(self) -> tuple[str, str, dict]:
+        """(level, message, values) of a diagnostics report now."""
         fault = self.fault
         level, message = drive.status_line(fault, self.enabled, self.finished)
         values = {f"drive.{k}": v for k, v in self.drive.items()}
@@ -686,6 +716,13 @@ class DriveBridgeNode(Node):
         values.update({k: v for k, v in self.stats.summary(self.sample_time,
                                                            live=not self.finished).items()
                        if v is not None})
+        return level, message, values
+
+    def publish_diagnostics(self, report: tuple[str, str, dict] | None = None) -> None:
+        """Publish ``report`` (one prepared a tick before), or one made now."""
+        self.diagnostics_due = False
+        self.prepared_report = None
+        level, message, values = self.report() if report is None else report
         msg = DiagnosticArray()
         if self.origin_ns is not None:
             topics.set_stamp(msg.header.stamp, self.origin_ns + self.drive_tick * self.sample_ns)

@@ -16,6 +16,7 @@ its key file); ``auth.LOOPBACK_KEY`` is the well-known one for an emulator on lo
 """
 from __future__ import annotations
 
+import collections
 import select
 import socket
 import time
@@ -59,6 +60,9 @@ class DriveEmulator:
         self.sequence = 0
         self.sent_ns: dict[int, int] = {}
         self.round_trips_us: list[float] = []
+        # each state: sent this long after its deadline (the newest, bounded for a drive
+        # that runs for days)
+        self.send_lateness_us: collections.deque[int] = collections.deque(maxlen=100_000)
         self.deadline_misses = 0
         self.rejected = 0
         self.late = 0
@@ -268,12 +272,14 @@ class DriveEmulator:
             while self.tick < k:
                 self.step(time.monotonic_ns())
             self.send_state()
+            self.send_lateness_us.append((time.monotonic_ns() - deadline) // 1000)
             if end is not None and time.monotonic_ns() >= end:
                 break
         return self.statistics()
 
     def statistics(self) -> dict:
         p50, p99, _ = drive.percentiles_us(self.round_trips_us)
+        late_p50, late_p99, late_max = drive.percentiles_us(self.send_lateness_us)
         return {"ticks": self.tick, "deadline_misses": self.deadline_misses,
                 "deadline_miss_rate": self.deadline_misses / max(self.tick, 1),
                 "rejected_packets": self.rejected, "late_commands": self.late,
@@ -281,6 +287,10 @@ class DriveEmulator:
                 "enabled_ticks": self.active_ticks, "stale_ticks": self.stale_ticks,
                 "stale_tick_rate": self.answers.stale_rate,
                 "round_trip_p50_us": p50, "round_trip_p99_us": p99,
+                # a state sent late leaves its answer less than a period before the next
+                # deadline: the drive's own share of stale ticks
+                "state_lateness_p50_us": late_p50, "state_lateness_p99_us": late_p99,
+                "state_lateness_max_us": late_max,
                 "fault": self.fault.name, "events": self.events[-20:]}
 
     def close(self) -> None:
