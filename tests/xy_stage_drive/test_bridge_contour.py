@@ -149,8 +149,8 @@ def test_contour_through_the_bridge_tracks_like_the_simulated_stage(tmp_path):
     assert rt["ticks"] > 9000 and rt["lost_state_packets"] == 0 and rt["bad_packets"] == 0
     # a guard against the backlog this once was (p50 28-51 ms, 98 % late or missing, a
     # command timeout within a second), not a performance target: those are measured by
-    # bench/bench_drive.py (late or missing 1.4-32 % on a 2-core machine, see
-    # docs/drive_timing.md), never asserted in a test
+    # bench/bench_drive.py (round trip p50 0.43-0.60 ms, the bridge's late or missing
+    # 0.1-5.7 % on a shared 2-core machine, see docs/drive_timing.md), never asserted here
     assert rt["latency_p50_us"] < 5000 and rt["drive_round_trip_p50_us"] < 5000, rt
     assert rt["late_or_missing_rate"] < 0.6, rt
     assert_one_wall_clock_time_base(tmp_path / "bridge" / "bag")
