@@ -227,3 +227,33 @@ def test_writes_that_rosbags_refuses_are_refused(tmp_path, writer_class):
     with Reader(tmp_path / "bag") as reader:
         assert [(c.topic, t, bytes(d)) for c, t, d in reader.messages()] \
             == [(topics.CLOCK, 5, struct.pack("<I", 7))]
+
+
+def test_a_deferred_chunk_closes_when_asked_or_at_the_maximum(tmp_path):
+    """With defer_chunk_close a full chunk stays open until close_full_chunk() (a quiet
+    moment the recorder picks), and closes on its own once it holds MAX_CHUNK_BYTES; the
+    bag reads back whole either way."""
+    from xy_stage_analysis.bag_writer import MAX_CHUNK_BYTES
+    writer = open_bag_writer(tmp_path / "bag", defer_chunk_close=True)
+    store = typestore()
+    connection = writer.add_connection("/x/command", topics.COMMAND_TYPE, typestore=store)
+    payload = bytes(100)
+    written = 0
+    for k in range(int(1.5 * CHUNK_BYTES / 130)):            # past CHUNK_BYTES
+        writer.write(connection, k, payload)
+        written += 1
+    assert writer.storage.chunks == []                       # full, still open
+    writer.close_full_chunk()
+    assert len(writer.storage.chunks) == 1
+    writer.close_full_chunk()                                # nothing full: nothing closed
+    assert len(writer.storage.chunks) == 1
+    k0 = written
+    for k in range(k0, k0 + int(1.1 * MAX_CHUNK_BYTES / 130)):   # never asked: the maximum
+        writer.write(connection, k, payload)
+        written += 1
+    assert len(writer.storage.chunks) == 2
+    writer.close()
+    sizes = [c.uncompressed_size for c in chunks_of(mcap_file(tmp_path / "bag"))]
+    assert sizes[0] > CHUNK_BYTES and MAX_CHUNK_BYTES < sizes[1] < MAX_CHUNK_BYTES + 200
+    with Reader(tmp_path / "bag") as reader:
+        assert [t for _, t, _ in reader.messages()] == list(range(written))

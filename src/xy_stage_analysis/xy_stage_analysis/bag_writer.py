@@ -8,7 +8,8 @@ with three changes, all for the 1 kHz loop that records every message of a run (
   plus the data to the open chunk, where rosbags builds a ``BytesIO`` per record from five
   small writes; ``BagWriter.write`` finds the connection by id in a dict where rosbags
   scans its list of connections with tuple equality.
-- Chunks are closed once they hold more than ``CHUNK_BYTES`` (64 KiB) instead of 1 MiB.
+- Chunks are closed once they hold more than ``CHUNK_BYTES`` (64 KiB) instead of 1 MiB;
+  optionally (``defer_chunk_close``) only when the owner says the loop is quiet.
 - ``LeanMcapWriter.close_chunk`` packs each message index record at once where rosbags
   writes it field by field, message by message (most of the cost of a chunk close).
 
@@ -47,6 +48,9 @@ else:
     from backports import zstd
 
 CHUNK_BYTES = 64 * 1024        # an MCAP chunk is closed once it holds more than this
+# ... or, with ``defer_chunk_close``, at the next ``close_full_chunk()`` (a quiet moment of
+# the loop), and at the latest once it holds more than MAX_CHUNK_BYTES (rosbags' own size)
+MAX_CHUNK_BYTES = 1024 * 1024
 MESSAGE_OPCODE = 0x05
 # an MCAP Message record up to its data: opcode, record length, channel id, sequence,
 # log time, publish time (https://mcap.dev/spec#message-op0x05)
@@ -79,7 +83,15 @@ class LeanMcapWriter(McapWriter):
         bio.write(MESSAGE_HEADER.pack(MESSAGE_OPCODE, MESSAGE_FIELDS_BYTES + len(data), cid, 0,
                                       timestamp, timestamp))
         bio.write(data)
-        if bio.tell() > CHUNK_BYTES:
+        size = bio.tell()
+        if size > CHUNK_BYTES and (not self.defer_chunk_close or size > MAX_CHUNK_BYTES):
+            self.close_chunk()
+
+    defer_chunk_close = False
+
+    def close_full_chunk(self) -> None:
+        """Close the open chunk if it holds more than CHUNK_BYTES (``defer_chunk_close``)."""
+        if self.chunk.bio.tell() > CHUNK_BYTES:
             self.close_chunk()
 
     def close_chunk(self) -> None:
@@ -152,9 +164,19 @@ class BagWriter(Writer):
             self.max_timestamp = timestamp
 
 
-def open_bag_writer(path: Path | str) -> BagWriter:
+    def close_full_chunk(self) -> None:
+        """Close the open chunk if it is full: the writer's owner says when the loop is quiet
+        (``open_bag_writer(..., defer_chunk_close=True)``)."""
+        self.storage.close_full_chunk()
+
+
+def open_bag_writer(path: Path | str, defer_chunk_close: bool = False) -> BagWriter:
     """A new rosbag2 bag (version 9, MCAP) at ``path``, opened; rosbags' ``WriterError`` if
-    ``path`` exists."""
+    ``path`` exists. ``defer_chunk_close``: a full chunk stays open until
+    ``close_full_chunk()`` (or until it holds MAX_CHUNK_BYTES): a chunk close costs the
+    loop ~0.1-0.5 ms, and the recorder closes them when the drive's diagnostics come,
+    which the drives send in the quiet time between a tick's answers and the next tick."""
     writer = BagWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
+    writer.storage.defer_chunk_close = defer_chunk_close
     return writer

@@ -29,7 +29,9 @@ class RecorderNode(Node):
     def __init__(self, bag_path: Path, sink=None, **kwargs):
         super().__init__(topics.RECORDER_NODE, **kwargs)
         self.bag_path = Path(bag_path)
-        self.writer = open_bag_writer(self.bag_path)
+        # chunks close when /diagnostics comes: the drives send it in the quiet time after a
+        # tick's answers, so a chunk close (0.1-0.5 ms) never sits between a state and them
+        self.writer = open_bag_writer(self.bag_path, defer_chunk_close=True)
         self.sink = sink
         self.counts: dict[str, int] = {}
         self.closed = False
@@ -51,12 +53,15 @@ class RecorderNode(Node):
         (and to the sink if it asked for the topic). One closure per topic, with what it
         needs at hand: it runs 7 times a tick."""
         write, counts = self.writer.write, self.counts
+        quiet = topic == topics.DIAGNOSTICS
 
         def on_message(data: bytes) -> None:
             if self.closed or self.error is not None:
                 return
             try:
                 write(connection, stamp_of_cdr(data), data)
+                if quiet:
+                    self.writer.close_full_chunk()
             except OSError as exc:
                 self.fail(exc)
                 return
