@@ -25,6 +25,18 @@ def harness():
     h.close()
 
 
+def tester_of(harness, axis: str):
+    """A tester node that plays planner and stage for the controller of ``axis``: the
+    commands it gets, and its setpoint and state publishers (once the controller hears)."""
+    tester = harness.node("tester")
+    commands = []
+    tester.create_subscription(AxisCommand, f"/{axis}/command", commands.append, COMMAND_QOS)
+    setpoints = tester.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
+    states = tester.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    assert harness.spin_until(lambda: states.get_subscription_count() > 0)
+    return commands, setpoints, states
+
+
 def test_gains_can_be_set_at_run_time_within_range(harness):
     node = harness.add(ControllerNode, {"axis": "x", "controller": "sgn"}, namespace="/x")
     tester = harness.node("tester")
@@ -44,12 +56,7 @@ def test_gains_can_be_set_at_run_time_within_range(harness):
 def test_nan_state_is_answered_with_zero_current(harness):
     harness.add(ControllerNode, {"axis": "y", "controller": "sgn", "theta_g_initial": 320.0,
                                  "theta_g_floor": 32.0}, namespace="/y")
-    tester = harness.node("tester")
-    commands = []
-    tester.create_subscription(AxisCommand, "/y/command", commands.append, COMMAND_QOS)
-    setpoints = tester.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
-    states = tester.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
-    assert harness.spin_until(lambda: states.get_subscription_count() > 0)
+    commands, setpoints, states = tester_of(harness, "y")
     for tick in range(2):
         sp = ContourSetpoint(tick=tick, y=0.001)
         sp.header.stamp.nanosec = tick * 1_000_000
@@ -66,12 +73,7 @@ def test_nan_state_is_answered_with_zero_current(harness):
 
 def test_a_state_sent_again_gets_the_same_answer_again(harness):
     harness.add(ControllerNode, {"axis": "x", "controller": "sat"}, namespace="/x")
-    tester = harness.node("tester")
-    commands = []
-    tester.create_subscription(AxisCommand, "/x/command", commands.append, COMMAND_QOS)
-    setpoints = tester.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
-    states = tester.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
-    assert harness.spin_until(lambda: states.get_subscription_count() > 0)
+    commands, setpoints, states = tester_of(harness, "x")
     setpoints.publish(ContourSetpoint(tick=0, x=0.001, last=True))
     harness.spin_until(lambda: False, timeout=0.3)
     state = JointState(name=["x", "y"], position=[0.0, 0.0], velocity=[0.0, 0.0])
