@@ -25,7 +25,7 @@ def harness():
     h.close()
 
 
-def tester_of(harness, axis: str):
+def controller_tester(harness, axis: str):
     """A tester node that plays planner and stage for the controller of ``axis``: the
     commands it gets, and its setpoint and state publishers (once the controller hears)."""
     tester = harness.node("tester")
@@ -56,7 +56,7 @@ def test_gains_can_be_set_at_run_time_within_range(harness):
 def test_nan_state_is_answered_with_zero_current(harness):
     harness.add(ControllerNode, {"axis": "y", "controller": "sgn", "theta_g_initial": 320.0,
                                  "theta_g_floor": 32.0}, namespace="/y")
-    commands, setpoints, states = tester_of(harness, "y")
+    commands, setpoints, states = controller_tester(harness, "y")
     for tick in range(2):
         sp = ContourSetpoint(tick=tick, y=0.001)
         sp.header.stamp.nanosec = tick * 1_000_000
@@ -73,7 +73,7 @@ def test_nan_state_is_answered_with_zero_current(harness):
 
 def test_a_state_sent_again_gets_the_same_answer_again(harness):
     harness.add(ControllerNode, {"axis": "x", "controller": "sat"}, namespace="/x")
-    commands, setpoints, states = tester_of(harness, "x")
+    commands, setpoints, states = controller_tester(harness, "x")
     setpoints.publish(ContourSetpoint(tick=0, x=0.001, last=True))
     harness.spin_until(lambda: False, timeout=0.3)
     state = JointState(name=["x", "y"], position=[0.0, 0.0], velocity=[0.0, 0.0])
