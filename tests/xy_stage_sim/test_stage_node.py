@@ -126,6 +126,16 @@ def test_an_unanswered_state_is_sent_again(harness):
     assert "command timeout: no answer to tick" in fake.faults()[0]
 
 
+def test_an_unreadable_command_is_a_fault(harness):
+    """Bytes on /x/command that are no little-endian AxisCommand (here: big-endian CDR,
+    which this drive does not read) fault the drive; it never acts on them."""
+    stage, fake = start(harness, lambda a, k: 0.0, auto_enable=True)
+    assert harness.spin_until(lambda: len(fake.states) > 5)
+    fake.pubs["x"].publish(b"\x00\x00\x00\x00" + bytes(40))
+    assert harness.spin_until(lambda: fake.faults())
+    assert "unreadable command on axis x" in fake.faults()[0]
+
+
 def test_stage_parameters_are_declared_with_ranges(harness):
     stage = harness.add(StageNode, {"expected_subscribers": 1})
     described = stage.describe_parameters(["x.mass", "mode", "substeps"])

@@ -156,9 +156,9 @@ class StageNode(Node):
         now = time.monotonic_ns()
         try:
             _, tick, current, force = cdr.decode_command(data)
-        except cdr.CdrError as exc:
-            self.get_logger().error(f"unreadable command on axis {axis}: {exc}",
-                                    throttle_duration_sec=1.0)
+        except cdr.CdrError as exc:        # a drive acts on no command it cannot read
+            self.set_fault(drive.Fault(drive.FaultKind.BAD_COMMAND,
+                                       f"unreadable command on axis {axis}: {exc}"))
             return
         problem = drive.command_fault(axis, current, force, self.plants[axis].current_limit)
         if problem:
