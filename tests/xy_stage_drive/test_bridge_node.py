@@ -8,11 +8,15 @@ drive emulator and the whole graph: tests/xy_stage_bringup/test_drive_bridge.py.
 import socket
 import time
 
+import math
+
 import pytest
 import rclpy
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
 from stage_contract.ros import STATE_QOS
@@ -344,3 +348,93 @@ def test_a_bad_key_file_refuses_to_start(tmp_path, mode, text, message):
                 Parameter("key_file", value=str(path))])
     finally:
         rclpy.shutdown(context=context)
+
+
+# ----------------------------------------------------------------- the lifecycle
+class LifecycleClient:
+    """A test node with the lifecycle and the compatibility services of /stage."""
+
+    IDS = {"activate": Transition.TRANSITION_ACTIVATE,
+           "deactivate": Transition.TRANSITION_DEACTIVATE}
+
+    def __init__(self, harness):
+        self.harness = harness
+        node = harness.node("lifecycle_client")
+        self.change = node.create_client(ChangeState, "/stage/change_state")
+        self.get = node.create_client(GetState, "/stage/get_state")
+        self.enable = node.create_client(SetBool, topics.ENABLE_SERVICE)
+        self.reset = node.create_client(Trigger, topics.RESET_SERVICE)
+
+    def state(self) -> str:
+        return self.harness.call(self.get, GetState.Request()).current_state.label
+
+    def set(self, label: str) -> bool:
+        request = ChangeState.Request(transition=Transition(id=self.IDS[label], label=label))
+        return self.harness.call(self.change, request).success
+
+
+def enable_flags(drive) -> int:
+    """The ENABLE flag of the newest COMMAND the bridge has sent the drive (a transition
+    sends one at once; the ones queued before it are read and dropped)."""
+    flags = None
+    drive.sock.setblocking(False)
+    try:
+        while True:
+            try:
+                packet = drive.receive()
+            except BlockingIOError:
+                break
+            if not isinstance(packet, str):
+                flags = packet.flags & proto.ENABLE
+    finally:
+        drive.sock.settimeout(2.0)
+    assert flags is not None, "no command from the bridge"
+    return flags
+
+
+def test_the_bridge_is_managed_activate_waits_for_the_drive_and_a_fault(rig):
+    harness, drive, bridge, seen = rig
+    client = LifecycleClient(harness)
+    assert client.state() == "inactive" and not bridge.enabled           # connected, servo off
+    assert not client.set("activate")                       # no state from the drive yet
+    assert "has not identified itself" in bridge.refusal
+    assert client.state() == "inactive" and not bridge.enabled
+    assert not client.set("deactivate") and client.state() == "inactive"    # not allowed
+
+    drive.send_states(bridge, [1])
+    serve(bridge)
+    assert bridge.drive_verified
+    assert client.set("activate") and client.state() == "active" and bridge.enabled
+    assert enable_flags(drive)                              # the drive is told: ENABLE
+    bridge.on_command("x", bridge.origin_ns // bridge.sample_ns + 1, math.nan, 0.0)
+    assert "invalid command on axis x" in bridge.fault      # a fault: motion stopped
+    assert not enable_flags(drive) and client.state() == "active"
+
+    assert client.set("deactivate") and client.state() == "inactive" and not bridge.enabled
+    assert not client.set("activate") and "reset first" in bridge.refusal   # fault holds
+    answer = harness.call(client.enable, SetBool.Request(data=True))
+    assert not answer.success and "reset first" in answer.message
+    assert client.state() == "inactive"
+    answer = harness.call(client.reset, Trigger.Request())
+    assert answer.success and "invalid command" in answer.message and not bridge.fault
+    answer = harness.call(client.enable, SetBool.Request(data=True))   # = activate
+    assert answer.success and answer.message == "enabled (lifecycle: active)"
+    assert client.state() == "active" and bridge.enabled and enable_flags(drive)
+    answer = harness.call(client.enable, SetBool.Request(data=False))  # = deactivate
+    assert answer.success and client.state() == "inactive" and not enable_flags(drive)
+
+
+def test_auto_enable_activates_the_bridge_once_the_drive_identified_itself():
+    harness = Harness()
+    drive = FakeDrive()
+    try:
+        bridge = fresh_bridge(harness, drive, auto_enable=True)
+        drive.accept(harness, bridge)
+        assert bridge.lifecycle_state == "inactive"
+        drive.send_states(bridge, [1])
+        serve(bridge)
+        assert harness.spin_until(lambda: bridge.lifecycle_state == "active")
+        assert bridge.enabled
+    finally:
+        harness.close()
+        drive.sock.close()

@@ -1,14 +1,17 @@
-"""The stage node against the drive contract: enable, faults with reasons, reset, timeouts."""
+"""The stage node against the drive contract: enable, faults with reasons, reset, timeouts,
+and the lifecycle (a managed node: transitions, refusals, recovery after a fault)."""
 import math
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
-from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, STATE_QOS
-from stage_interfaces.msg import AxisCommand
+from stage_contract.ros import COMMAND_QOS, DIAGNOSTICS_QOS, SETPOINT_QOS, STATE_QOS
+from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim.stage_node import StageNode
 
 from support.ros_harness import Harness
@@ -34,6 +37,10 @@ class FakeControllers:
                                       lambda m: self.diagnostics.extend(m.status), DIAGNOSTICS_QOS)
         self.enable = self.node.create_client(SetBool, topics.ENABLE_SERVICE)
         self.reset = self.node.create_client(Trigger, topics.RESET_SERVICE)
+        self.change_state = self.node.create_client(ChangeState, "/stage/change_state")
+        self.get_state = self.node.create_client(GetState, "/stage/get_state")
+        self.setpoint_pub = self.node.create_publisher(ContourSetpoint, topics.SETPOINT,
+                                                       SETPOINT_QOS)
 
     def on_state(self, msg):
         self.states.append(msg)
@@ -142,3 +149,102 @@ def test_out_of_range_parameter_file_is_refused():
             h.add(StageNode, {"x.mass": -1.0})
     finally:
         h.close()
+
+
+# ----------------------------------------------------------------- the lifecycle
+def lifecycle_state(harness, fake) -> str:
+    return harness.call(fake.get_state, GetState.Request()).current_state.label
+
+
+def transition(harness, fake, label: str) -> bool:
+    ids = {"configure": Transition.TRANSITION_CONFIGURE,
+           "activate": Transition.TRANSITION_ACTIVATE,
+           "deactivate": Transition.TRANSITION_DEACTIVATE,
+           "cleanup": Transition.TRANSITION_CLEANUP}
+    request = ChangeState.Request(transition=Transition(id=ids[label], label=label))
+    return harness.call(fake.change_state, request).success
+
+
+def test_lifecycle_transitions_switch_the_servo(harness):
+    stage, fake = start(harness, lambda a, k: 2.0)
+    assert lifecycle_state(harness, fake) == "inactive" and not stage.enabled   # configured
+    assert transition(harness, fake, "activate")
+    assert lifecycle_state(harness, fake) == "active" and stage.enabled
+    assert harness.spin_until(lambda: len(fake.states) > 50)                  # it ticks, moves
+    assert fake.states[-1].effort[0] == pytest.approx(1.92)
+    assert transition(harness, fake, "deactivate")
+    assert lifecycle_state(harness, fake) == "inactive" and not stage.enabled
+    count = len(fake.states)
+    assert harness.spin_until(lambda: len(fake.states) > count + 20)
+    assert list(fake.states[-1].effort) == [0.0, 0.0]                         # servo off
+    assert transition(harness, fake, "cleanup")
+    assert lifecycle_state(harness, fake) == "unconfigured"
+    answer = harness.call(fake.enable, SetBool.Request(data=True))
+    assert not answer.success and "configure first" in answer.message and not stage.enabled
+    assert transition(harness, fake, "configure") and transition(harness, fake, "activate")
+    assert stage.enabled
+
+
+def test_the_enable_service_is_the_same_transitions(harness):
+    stage, fake = start(harness, lambda a, k: 0.0)
+    answer = harness.call(fake.enable, SetBool.Request(data=True))
+    assert answer.success and answer.message == "enabled (lifecycle: active)"
+    assert lifecycle_state(harness, fake) == "active" and stage.enabled
+    answer = harness.call(fake.enable, SetBool.Request(data=True))              # again: no-op
+    assert answer.success and lifecycle_state(harness, fake) == "active"
+    answer = harness.call(fake.enable, SetBool.Request(data=False))
+    assert answer.success and answer.message == "disabled: zero current (lifecycle: inactive)"
+    assert lifecycle_state(harness, fake) == "inactive" and not stage.enabled
+    assert harness.call(fake.enable, SetBool.Request(data=False)).success       # again: no-op
+
+
+def test_auto_enable_comes_up_active(harness):
+    stage, fake = start(harness, lambda a, k: 0.0, auto_enable=True)
+    assert lifecycle_state(harness, fake) == "active" and stage.enabled
+
+
+def test_a_transition_not_allowed_changes_nothing(harness):
+    stage, fake = start(harness, lambda a, k: 0.0)
+    assert not transition(harness, fake, "deactivate")          # inactive: nothing to do
+    assert lifecycle_state(harness, fake) == "inactive"
+    assert "deactivate is not allowed from inactive" in stage.refusal
+    assert not transition(harness, fake, "configure")
+    assert lifecycle_state(harness, fake) == "inactive" and not stage.enabled
+
+
+def far_setpoint(fake, wire_tick: int) -> None:
+    """A setpoint 10 mm from the axes (the limit is 5 mm) for one tick ahead."""
+    fake.setpoint_pub.publish(ContourSetpoint(tick=wire_tick, x=0.01, y=0.0, contour="star"))
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_recovery_after_a_following_error(harness, mode):
+    """A real fault (the axes 10 mm from a setpoint), then deactivate -> reset -> activate:
+    active again with the fault cleared, and the commands move the axes again. Activate
+    before the reset is refused and changes nothing."""
+    stage, fake = start(harness, lambda a, k: 0.5, mode=mode)
+    assert harness.call(fake.enable, SetBool.Request(data=True)).success
+    assert harness.spin_until(lambda: len(fake.states) > 20)
+    far_setpoint(fake, stage.origin_tick + stage.tick + 300)
+    assert harness.spin_until(lambda: fake.faults(), timeout=20.0)
+    assert "following error" in fake.faults()[0] and stage.fault
+    assert lifecycle_state(harness, fake) == "active"           # a fault: zero current, active
+    count = len(fake.states)
+    assert harness.spin_until(lambda: len(fake.states) > count + 20)
+    assert list(fake.states[-1].effort) == [0.0, 0.0]
+
+    assert transition(harness, fake, "deactivate") and not stage.enabled
+    assert not transition(harness, fake, "activate")            # in fault: reset first
+    assert "reset first" in stage.refusal and stage.fault
+    assert lifecycle_state(harness, fake) == "inactive" and not stage.enabled
+    answer = harness.call(fake.enable, SetBool.Request(data=True))
+    assert not answer.success and "reset first" in answer.message
+    assert "lifecycle: inactive" in answer.message
+
+    answer = harness.call(fake.reset, Trigger.Request())
+    assert answer.success and "following error" in answer.message and stage.fault is None
+    assert transition(harness, fake, "activate")
+    assert lifecycle_state(harness, fake) == "active" and stage.enabled and stage.fault is None
+    count = len(fake.states)
+    assert harness.spin_until(lambda: len(fake.states) > count + 100)
+    assert stage.fault is None and fake.states[-1].effort[0] == pytest.approx(0.48)

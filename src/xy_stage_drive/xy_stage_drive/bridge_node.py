@@ -8,6 +8,11 @@ session key, sequence, drive id) and every command (finite, within the current l
 stops forwarding motion when the drive goes silent or the controllers stop: the drive then
 disables itself.
 
+It is a managed (lifecycle) node, as the stage is (``xy_stage_sim.managed_drive``):
+inactive (the link is up, servo off) from the start, active (the ENABLE flag sent) after
+``/stage/enable true`` or ``ros2 lifecycle set /stage activate``; activate is refused while
+a bridge fault holds or before the drive has identified itself.
+
 The link is authenticated (``auth.py``): the bridge reads the drive's secret from
 ``key_file`` (``auth.LOOPBACK_KEY`` without one), says HELLO every ``HELLO_EVERY_S`` until
 the drive's WELCOME for that HELLO arrives, and again once the drive has been silent for
@@ -28,7 +33,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
@@ -40,6 +45,7 @@ from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_sim import drive
 from xy_stage_sim.drive import Fault, FaultKind
+from xy_stage_sim.managed_drive import ManagedDrive
 from xy_stage_sim.parameters import STAGE_PARAMETERS
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
@@ -120,7 +126,7 @@ class BridgeStats(drive.TickStatistics):
                 "drive_round_trip_p50_us": rtt_p50, "drive_round_trip_p99_us": rtt_p99}
 
 
-class DriveBridgeNode(Node):
+class DriveBridgeNode(ManagedDrive, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(topics.STAGE_NODE, **kwargs)
         self.params = p = declare_schema(self, BRIDGE_PARAMETERS)
@@ -146,7 +152,8 @@ class DriveBridgeNode(Node):
         self.poller.register(self.sock, select.POLLIN)
         self.lock = threading.Lock()
         # the bridge's own faults; the drive's come in its state packets (``fault``)
-        self.servo = drive.Servo(enabled=p["auto_enable"], enable_in_fault=False)
+        # switched on by the activate transition (start_lifecycle, with auto_enable)
+        self.servo = drive.Servo(enabled=False, enable_in_fault=False)
         self.drive: dict = {}
         self.drive_verified = False
         self.sequence = 0
@@ -203,6 +210,9 @@ class DriveBridgeNode(Node):
         self.poll_timer = self.create_timer(self.POLL_S, self.on_poll, clock=steady)
         self.poll_timer.cancel()
         self.hello(time.monotonic_ns())
+        # auto_enable: activated once the drive has identified itself (on_watchdog)
+        self.activate_when_verified = p["auto_enable"]
+        self.start_lifecycle(auto_enable=False)
         self.get_logger().info(f"bridge to {p['drive_address']} (expecting drive "
                                f"{p['expected_drive_id']!r}, {self.key_source}), disabled "
                                f"until enable")
@@ -638,19 +648,16 @@ class DriveBridgeNode(Node):
             else:
                 self.publish_diagnostics(self.prepared_report)
 
-    def on_enable(self, request, response):
+    def switch_servo(self, on: bool) -> str | None:
+        """Servo on or off (the lifecycle's activate and deactivate): None if done, else
+        why it is refused (a bridge fault, no drive identified yet)."""
         with self.lock:
-            refused = self.not_verified_reason() if request.data and not self.drive_verified \
-                else self.servo.switch(bool(request.data), self.tick)
-            if refused:
-                response.success = False
-                response.message = refused
-            else:
+            refused = self.not_verified_reason() if on and not self.drive_verified \
+                else self.servo.switch(on, self.tick)
+            if not refused:
                 self.commands_flowing = False
-                response.success = True
-                response.message = "enabled" if self.enabled else "disabled: zero current"
             self.send()
-        return response
+        return refused
 
     def not_verified_reason(self) -> str:
         """Why an enable is refused before the drive identified itself: with no WELCOME to
@@ -674,10 +681,15 @@ class DriveBridgeNode(Node):
             self.command_watchdog.feed(time.monotonic_ns())
             self.send()
             response.success = True
-            response.message = f"reset sent (was: {previous or 'no fault'})"
+            response.message = (f"reset sent (was: {previous or 'no fault'}; lifecycle: "
+                                f"{self.lifecycle_state})")
         return response
 
     def on_watchdog(self) -> None:
+        if self.activate_when_verified and self.drive_verified:
+            self.activate_when_verified = False
+            if self.lifecycle_state == "inactive":
+                self.trigger_activate()
         now = time.monotonic_ns()
         if self.state_watchdog.age_ns(now) > 100_000_000:
             self.publish_diagnostics()          # no states to carry them: still report

@@ -2,7 +2,9 @@
 
 It speaks the drive contract (``stage_contract``): encoder ``/joint_states`` out, one
 ``/<axis>/command`` in per axis, ``/stage/enable`` and ``/stage/reset`` services and
-``/diagnostics``. The physics is the plant core (``xy_stage_sim.plant``); this module only
+``/diagnostics``; it is a managed (lifecycle) node (``managed_drive``): inactive (servo off)
+from the start, active (servo on) after ``/stage/enable true`` or ``ros2 lifecycle set
+/stage activate``. The physics is the plant core (``xy_stage_sim.plant``); this module only
 converts messages, keeps time and watches for faults.
 
 Lockstep: the stage owns time. It publishes ``/clock`` and the state of tick k, waits until
@@ -14,7 +16,8 @@ tick k+1.
 
 Faults (travel limit, following error, command timeout, NaN/inf or out-of-range command)
 zero the current until ``/stage/reset``; the plant keeps integrating, so the axes stop
-under friction. Disabled, the current is zero too.
+under friction. Disabled (inactive), the current is zero too. An enable (activate) is
+refused while a fault holds: deactivate, reset, activate.
 
 The per-tick topics are CDR bytes (``stage_contract.cdr``): raw subscriptions to the
 commands and setpoints, ``/clock`` and ``/joint_states`` published as bytes. Every callback
@@ -28,7 +31,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -38,14 +41,15 @@ from stage_contract.ros import (CLOCK_QOS, COMMAND_QOS, DIAGNOSTICS_QOS, SETPOIN
                                 STATE_QOS, declare_schema, spin_node)
 from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim import drive
+from xy_stage_sim.managed_drive import ManagedDrive
 from xy_stage_sim.parameters import AXES, stage_parameter_schema
 
 LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
           "ERROR": DiagnosticStatus.ERROR}
 
 
-class StageNode(Node):
-    """Simulated two-axis drive: plant core behind the drive contract."""
+class StageNode(ManagedDrive, LifecycleNode):
+    """Simulated two-axis drive: plant core behind the drive contract, a managed node."""
 
     def __init__(self, **kwargs):
         super().__init__(topics.STAGE_NODE, **kwargs)
@@ -62,7 +66,8 @@ class StageNode(Node):
         self.travel = [(p[f"{a}.travel_min"], p[f"{a}.travel_max"]) for a in AXES]
         self.following_limits = [p[f"{a}.following_error_limit"] for a in AXES]
         self.current_limits = self.axes.current_limits()
-        self.servo = drive.Servo(enabled=p["auto_enable"])
+        # switched on by the activate transition (start_lifecycle, with auto_enable)
+        self.servo = drive.Servo(enabled=False, enable_in_fault=False)
         self.applied = {a: 0.0 for a in AXES}
         self.finished = False
         self.started = False
@@ -96,6 +101,7 @@ class StageNode(Node):
         self.create_service(SetBool, topics.ENABLE_SERVICE, self.on_enable)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         self.watchdog = self.create_timer(0.01, self.on_watchdog)
+        self.start_lifecycle(p["auto_enable"])
         self.get_logger().info(f"stage ready: mode {self.mode}, Ts {self.sample_time} s, "
                                f"{'enabled' if self.enabled else 'disabled (call enable)'}")
 
@@ -129,13 +135,11 @@ class StageNode(Node):
             return
         self.setpoints.put(tick - self.origin_tick, x, y)
 
-    def on_enable(self, request, response):
-        self.servo.switch(bool(request.data), self.tick)   # the stage never refuses
-        response.success = True
-        response.message = "enabled" if self.enabled else "disabled: zero current"
-        self.get_logger().info(response.message)
+    def switch_servo(self, on: bool) -> str | None:
+        """Servo on or off (the lifecycle's activate and deactivate); refused in fault."""
+        refused = self.servo.switch(on, self.tick)
         self.publish_diagnostics()
-        return response
+        return refused
 
     def on_reset(self, request, response):
         cause = self.limit_violation()         # a reset is refused while it holds
@@ -147,7 +151,8 @@ class StageNode(Node):
             self.progress.feed(time.monotonic_ns())
             self.newest.clear()
             response.success = True
-            response.message = f"reset (was: {previous or 'no fault'})"
+            response.message = (f"reset (was: {previous or 'no fault'}; lifecycle: "
+                                f"{self.lifecycle_state})")
         self.get_logger().info(response.message)
         self.publish_diagnostics()
         return response
