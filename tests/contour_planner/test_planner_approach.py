@@ -3,12 +3,13 @@ ROS context (a test publisher stands in for the stage)."""
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from contour_planner.approach import ApproachError, plan_approach
 from contour_planner.contours import APPROACH_CONTOUR
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
                                         planner_contour, planner_travel)
-from contour_planner.planner_node import PlannerNode
+from contour_planner.planner_node import RESTART_SERVICE, PlannerNode
 from stage_contract import topics
 from stage_contract.ros import SETPOINT_QOS, STATE_QOS
 from stage_contract.schema import defaults
@@ -118,3 +119,52 @@ def test_a_contour_start_outside_the_travel_is_refused_when_the_planner_starts(h
         harness.add(PlannerNode, {**SHORT, "contour": "circle",
                                   "y.travel_min": 0.0, "y.travel_max": 0.1,
                                   "offset_y": -0.01})
+
+
+def test_restart_approaches_from_where_the_stage_is_and_streams_the_contour_again(harness):
+    """``/planner/restart`` (the recovery after a fault): the next state schedules an
+    approach from its measured position to the contour's start, then the contour, from the
+    tick after it on, over the setpoints streamed before for those ticks."""
+    overrides = {**SHORT, "window": 50}
+    planner = harness.add(PlannerNode, overrides)
+    stage = harness.node("fake_stage")
+    pub = stage.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    restart = stage.create_client(Trigger, RESTART_SERVICE)
+    got: dict[int, ContourSetpoint] = {}
+    stage.create_subscription(ContourSetpoint, topics.SETPOINT,
+                              lambda m: got.__setitem__(int(m.tick), m), SETPOINT_QOS)
+    assert harness.spin_until(lambda: pub.get_subscription_count() > 0
+                              and planner.pub.get_subscription_count() > 0)
+
+    def state(tick, position):
+        msg = JointState(name=["x", "y"], position=list(position), velocity=[0.0, 0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(tick * TS_NS, 1_000_000_000)
+        pub.publish(msg)
+
+    answer = harness.call(restart, Trigger.Request())
+    assert not answer.success and "nothing to restart" in answer.message
+    state(0, (0.0, 0.0))
+    assert harness.spin_until(lambda: 50 in got)
+    state(40, (0.0, 0.0))
+    assert harness.spin_until(lambda: 90 in got)
+    assert got[60].contour == "star"                       # streamed before the restart
+    answer = harness.call(restart, Trigger.Request())
+    assert answer.success and "restart of the star" in answer.message
+    where = (0.002, -0.001)                                # the stage after a fault
+    state(41, where)
+    assert harness.spin_until(lambda: got[42].contour == APPROACH_CONTOUR)
+    contour, rows = plan(overrides, where)
+    tick = 41
+    while not any(m.last for m in got.values()):
+        tick += 50
+        state(tick, contour.start)
+        assert harness.spin_until(lambda: (tick + 50) in got or any(m.last for m in got.values()))
+    assert got[41].contour == "star"                       # up to the restart's state: as was
+    approach = np.array([[got[42 + i].x, got[42 + i].y] for i in range(len(rows) - 1)])
+    np.testing.assert_array_equal(approach, rows[:-1, 0:2])
+    start = 42 + len(rows) - 1
+    assert {got[k].contour for k in range(42, start)} == {APPROACH_CONTOUR}
+    table = contour.sample(np.arange(301) * 1e-3)
+    streamed = np.array([[got[start + k].x, got[start + k].y] for k in range(301)])
+    np.testing.assert_array_equal(streamed, table[:, 0:2])
+    assert got[start + 300].last and max(got) == start + 300

@@ -11,6 +11,13 @@ The contour's final sample (its start + T/Ts) has ``last = true``. The
 ``/planner/start_contour`` service queues another contour, which starts where the current
 one ends (translated so that its start point is the current end point).
 
+``/planner/restart`` (std_srvs/Trigger; after a fault and the stage's deactivate, reset,
+activate: docs/drive_contract.md, "Lifecycle") restarts the run's contour at the next state
+it gets: from tick k+1 on it streams an approach from that state's measured position to
+the contour's start (if one is needed) and then the contour, over the setpoints it had
+streamed for those ticks (the stage and the controllers use the newest setpoint of a tick).
+Queued contours follow it as before.
+
 The node works on CDR bytes (``stage_contract.cdr``): a raw state subscription (only the
 first state is decoded whole) and setpoints published as bytes.
 
@@ -23,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from contour_planner.approach import (ApproachError, approach_needed, measured_xy,
                                       plan_approach)
@@ -34,6 +42,9 @@ from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, s
 from stage_contract.schema import check_value
 from stage_interfaces.msg import ContourSetpoint
 from stage_interfaces.srv import StartContour
+
+
+RESTART_SERVICE = "/planner/restart"      # std_srvs/Trigger
 
 
 class Segment:
@@ -79,10 +90,13 @@ class PlannerNode(Node):
         self.next_tick: int | None = None   # the next tick to publish
         self.time_origin_ns = 0
         self.refused = ""                   # why no setpoints are streamed ('' if they are)
+        self.lead_ticks = self.values["lead_ticks"]   # the run starts this many ticks after
+                                                      # the state that schedules it (restart: 1)
         self.pub = self.create_publisher(ContourSetpoint, topics.SETPOINT, SETPOINT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, LATEST_STATE_QOS,
                                  raw=True)
         self.create_service(StartContour, topics.START_CONTOUR_SERVICE, self.on_start_contour)
+        self.create_service(Trigger, RESTART_SERVICE, self.on_restart)
         self.get_logger().info(f"planner: {self.contour.name}, {self.contour.duration} s, "
                                f"window {self.values['window']} ticks")
 
@@ -105,6 +119,21 @@ class PlannerNode(Node):
         self.queued.append(contour)
         response.success = True
         response.message = f"queued {name} ({contour.duration} s)"
+        return response
+
+    def on_restart(self, request, response):
+        """Forget the segments: the next state schedules the run again (``on_state``), from
+        its measured position, starting at the tick after it."""
+        if not self.segments and not self.refused:
+            response.success = False
+            response.message = "nothing to restart: no state has started the run yet"
+            return response
+        previous = self.refused or f"{self.segments[self.active].name} at tick {self.next_tick}"
+        self.segments, self.active, self.refused, self.lead_ticks = [], 0, "", 1
+        response.success = True
+        response.message = (f"restart of the {self.contour.name} at the next state (was: "
+                            f"{previous})")
+        self.get_logger().info(response.message)
         return response
 
     def schedule(self, state: bytes, start: int) -> None:
@@ -138,7 +167,7 @@ class PlannerNode(Node):
             return
         tick = topics.tick_of(stamp_ns, self.sample_ns)
         if not self.segments:
-            start = tick + self.values["lead_ticks"]
+            start = tick + self.lead_ticks
             try:
                 self.schedule(data, start)
             except (ApproachError, cdr.CdrError) as exc:

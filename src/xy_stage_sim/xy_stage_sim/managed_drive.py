@@ -53,6 +53,13 @@ class ManagedDrive:
         """'unconfigured', 'inactive', 'active' or 'finalized' (or a transition's state)."""
         return self._state_machine.current_state[1]
 
+    def destroy_node(self) -> None:
+        """Node.destroy_node, and the state machine with it: it holds the rcl node (and its
+        transition_event publisher), which would otherwise stay on the graph as ``/stage``
+        until the garbage collector finds the state machine (rclpy 7.1.6 does not)."""
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
+
     # ----------------------------------------------------------------- the transitions
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.get_logger().info("configured: inactive (servo off)")
