@@ -1,0 +1,261 @@
+"""Toolpaths: programmed paths of lines and circular arcs read from G-code, DXF or SVG,
+and the planned time law that streams them. No ROS.
+
+Three layers, each a plain value:
+
+``ProgrammedPath``
+    What the file programs: a chain of ``Move`` s (a ``Line`` or an ``Arc`` of
+    ``contours``, in metres, in the stage's x-y frame), each with its programmed feed
+    [m/s] or marked as a rapid (G0, or the travel between the strokes of a drawing).
+    Consecutive moves join end to start. Splines and Béziers of the source are already
+    lines and arcs here, within the reader's chord tolerance. Readers:
+    ``gcode.read_gcode``, ``dxf.read_dxf``, ``svg.read_svg``.
+``FeedLimits``
+    What the feed planner must honour: the programmed feed, per-axis velocity,
+    acceleration and jerk limits, and the corner tolerance (how far the reference may
+    leave the programmed path where it rounds a corner instead of stopping).
+``Toolpath``
+    The planned reference: x, y, vx, vy, ax, ay at every sample t = k Ts (k = 0..n),
+    at rest at both ends (``feed.plan_feed``). It has the interface of a Table 1
+    ``Contour`` (``name``, ``duration``, ``start``, ``end``, ``sample(t)``,
+    ``distance(points)``, ``primitives``), so the planner node, the batch engine, the
+    report and the sweep take either.
+
+The contour error of a toolpath run is the exact distance to the programmed path
+(``ProgrammedPath.distance``: to its lines and arcs, rapids included), not to the
+rounded reference.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from contour_planner.contours import Arc, Line, Primitive
+
+# file suffixes of each reader (case-insensitive)
+GCODE_SUFFIXES = (".nc", ".ngc", ".gcode", ".tap", ".cnc")
+DXF_SUFFIXES = (".dxf",)
+SVG_SUFFIXES = (".svg",)
+TOOLPATH_SUFFIXES = GCODE_SUFFIXES + DXF_SUFFIXES + SVG_SUFFIXES
+
+
+class ToolpathError(ValueError):
+    """A toolpath that cannot be read or planned. ``where`` names the place in the source
+    (``part.nc:12``, ``gear.dxf: LINE #3``) when there is one; it starts the message."""
+
+    def __init__(self, message: str, where: str = ""):
+        super().__init__(f"{where}: {message}" if where else message)
+        self.where = where
+
+
+@dataclass(frozen=True)
+class Move:
+    """One programmed move: ``primitive`` (a Line or an Arc, metres), its programmed
+    ``feed`` [m/s] (ignored for a rapid: rapids run at the axis limits), ``rapid``, and
+    ``source``, where it was programmed (``part.nc:12``)."""
+
+    primitive: Primitive
+    feed: float
+    rapid: bool = False
+    source: str = ""
+
+
+def primitive_start(primitive: Primitive) -> np.ndarray:
+    return primitive.point(np.zeros(1))[0]
+
+
+def primitive_end(primitive: Primitive) -> np.ndarray:
+    return primitive.point(np.array([primitive.length]))[0]
+
+
+def primitive_bounds(primitive: Primitive) -> tuple[float, float, float, float]:
+    """Exact bounding box (xmin, ymin, xmax, ymax) of a line or an arc: an arc's box
+    includes each axis extreme (angle 0, pi/2, pi, 3 pi/2) its sweep passes."""
+    if isinstance(primitive, Line):
+        (x0, y0), (x1, y1) = primitive.start, primitive.end
+        return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
+    points = [primitive_start(primitive), primitive_end(primitive)]
+    low, high = sorted((primitive.phi_start, primitive.phi_end))
+    first = math.ceil(low / (math.pi / 2))
+    for k in range(first, first + 5):
+        angle = k * math.pi / 2
+        if angle > high:
+            break
+        points.append(np.asarray(primitive.centre)
+                      + primitive.radius * np.array([math.cos(angle), math.sin(angle)]))
+    points = np.array(points)
+    return (float(points[:, 0].min()), float(points[:, 1].min()),
+            float(points[:, 0].max()), float(points[:, 1].max()))
+
+
+@dataclass(frozen=True)
+class ProgrammedPath:
+    """A named chain of moves (``name``: the file's stem). ``JOIN_TOLERANCE`` is how far
+    one move's end may lie from the next one's start (a reader's rounding)."""
+
+    name: str
+    moves: tuple[Move, ...]
+
+    JOIN_TOLERANCE = 1e-9       # [m]
+
+    def __post_init__(self):
+        if not self.moves:
+            raise ToolpathError("the toolpath has no moves", self.name)
+        for before, after in zip(self.moves, self.moves[1:]):
+            gap = float(np.linalg.norm(primitive_end(before.primitive)
+                                       - primitive_start(after.primitive)))
+            if gap > self.JOIN_TOLERANCE:
+                raise ToolpathError(f"move does not start where the one before ends "
+                                    f"(gap {gap:.3g} m)", after.source or self.name)
+        for move in self.moves:
+            if not (move.rapid or (math.isfinite(move.feed) and move.feed > 0.0)):
+                raise ToolpathError(f"feed must be positive, got {move.feed!r}",
+                                    move.source or self.name)
+
+    @property
+    def primitives(self) -> tuple[Primitive, ...]:
+        return tuple(m.primitive for m in self.moves)
+
+    @property
+    def start(self) -> np.ndarray:
+        return primitive_start(self.moves[0].primitive)
+
+    @property
+    def end(self) -> np.ndarray:
+        return primitive_end(self.moves[-1].primitive)
+
+    @property
+    def length(self) -> float:
+        return float(sum(m.primitive.length for m in self.moves))
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Bounding box (xmin, ymin, xmax, ymax) of the whole path [m]."""
+        boxes = np.array([primitive_bounds(m.primitive) for m in self.moves])
+        return (float(boxes[:, 0].min()), float(boxes[:, 1].min()),
+                float(boxes[:, 2].max()), float(boxes[:, 3].max()))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Exact Euclidean distance of each row of ``points`` (x, y) to the programmed
+        path: the minimum over its lines and arcs."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        best = np.full(points.shape[0], np.inf)
+        for primitive in self.primitives:
+            np.minimum(best, primitive.distance(points), out=best)
+        return best
+
+
+@dataclass(frozen=True)
+class FeedLimits:
+    """What the feed planner honours (planner parameters ``feed_*``; design.md §5.9).
+
+    ``velocity``, ``acceleration``, ``jerk``: per-axis limits (x, y) [m/s, m/s^2, m/s^3]
+    of the reference. ``corner_tolerance`` [m]: how far the reference may leave the
+    programmed path where it rounds a corner or a curvature step instead of stopping.
+    ``default_feed`` [m/s]: the feed of a move whose source programs none (DXF, SVG, a
+    G-code file before its first F)."""
+
+    velocity: tuple[float, float] = (0.05, 0.05)
+    acceleration: tuple[float, float] = (0.5, 0.5)
+    jerk: tuple[float, float] = (50.0, 50.0)
+    corner_tolerance: float = 1e-5
+    default_feed: float = 0.02
+
+    def __post_init__(self):
+        for label, pair in (("velocity", self.velocity), ("acceleration", self.acceleration),
+                            ("jerk", self.jerk)):
+            if len(pair) != 2 or not all(math.isfinite(v) and v > 0.0 for v in pair):
+                raise ToolpathError(f"feed limit {label} must be two positive numbers (x, y), "
+                                    f"got {pair!r}")
+        for label, value in (("corner_tolerance", self.corner_tolerance),
+                             ("default_feed", self.default_feed)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ToolpathError(f"feed limit {label} must be positive, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Toolpath:
+    """A planned toolpath: ``table`` rows x, y, vx, vy, ax, ay (SI) at t = k ``sample_time``,
+    k = 0..n, at rest at both ends; ``arc_length`` (n+1,) is the distance travelled along
+    the planned reference (for the report's feed along the path). After t = n Ts the end
+    point is held, as a contour holds its end."""
+
+    name: str
+    path: ProgrammedPath
+    sample_time: float
+    table: np.ndarray
+    arc_length: np.ndarray = field(repr=False)
+
+    @property
+    def duration(self) -> float:
+        return (self.table.shape[0] - 1) * self.sample_time
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.path.start
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.path.end
+
+    @property
+    def primitives(self) -> tuple[Primitive, ...]:
+        return self.path.primitives
+
+    @property
+    def length(self) -> float:
+        return self.path.length
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Reference at times ``t`` [s]: array (len(t), 6). Times on the sample grid give
+        its rows; times between are interpolated linearly; after the end, the end point
+        at rest; before 0, the start at rest."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        position = t / self.sample_time
+        last = self.table.shape[0] - 1
+        k = np.clip(np.floor(position + 1e-9).astype(np.int64), 0, last)
+        frac = np.clip(position - k, 0.0, 1.0)
+        nxt = np.minimum(k + 1, last)
+        out = self.table[k] + (self.table[nxt] - self.table[k]) * frac[:, None]
+        out[position >= last] = self.table[last]
+        out[position <= 0.0] = self.table[0]
+        return out
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """The contour error: distance to the programmed path (not to the reference)."""
+        return self.path.distance(points)
+
+
+def read_path(file: str | Path, *, chord_tolerance: float = 1e-6,
+              default_feed: float = FeedLimits.default_feed) -> ProgrammedPath:
+    """The programmed path of a G-code, DXF or SVG file, by its suffix."""
+    file = Path(file)
+    suffix = file.suffix.lower()
+    if not file.is_file():
+        raise ToolpathError(f"no such toolpath file: {file}")
+    if suffix in GCODE_SUFFIXES:
+        from contour_planner import gcode
+        return gcode.read_gcode(file, default_feed=default_feed)
+    if suffix in DXF_SUFFIXES:
+        from contour_planner import dxf
+        return dxf.read_dxf(file, chord_tolerance=chord_tolerance, feed=default_feed)
+    if suffix in SVG_SUFFIXES:
+        from contour_planner import svg
+        return svg.read_svg(file, chord_tolerance=chord_tolerance, feed=default_feed)
+    raise ToolpathError(f"unknown toolpath format {suffix!r} of {file}; known: "
+                        f"{', '.join(TOOLPATH_SUFFIXES)}")
+
+
+def load_toolpath(file: str | Path, limits: FeedLimits | None = None, *,
+                  sample_time: float = 0.001, chord_tolerance: float = 1e-6) -> Toolpath:
+    """Read ``file`` (``read_path``) and plan its feed (``feed.plan_feed``)."""
+    from contour_planner.feed import plan_feed
+    limits = limits or FeedLimits()
+    path = read_path(file, chord_tolerance=chord_tolerance, default_feed=limits.default_feed)
+    return plan_feed(path, limits, sample_time)
+
+
+__all__ = ["Arc", "Line", "Move", "ProgrammedPath", "FeedLimits", "Toolpath", "ToolpathError",
+           "read_path", "load_toolpath", "primitive_bounds", "TOOLPATH_SUFFIXES"]
