@@ -1,0 +1,510 @@
+"""Feed planning: the time law that streams a ``ProgrammedPath`` (issue 14; docs/feed_planning.md).
+No ROS.
+
+``plan_feed(path, limits, Ts)`` returns a ``Toolpath``: x, y, vx, vy, ax, ay at t = k Ts, at
+rest on the path's start and end. Four steps:
+
+1. **Corner blends** (``blend_corners``). At a tangent discontinuity between two lines of
+   turning angle theta, a circular arc of radius R tangent to both replaces the corner; its
+   tangent points lie d = R tan(theta/2) from the corner and its largest distance to the two
+   lines (its midpoint's) is R (1 - cos(theta/2)) <= delta_b = BLEND_SHARE * corner_tolerance:
+   R = delta_b / (1 - cos(theta/2)), d limited to half of each line (R = d / tan(theta/2) then).
+   Its feed is the lower of its neighbours'. Where the path reverses (theta = 180 deg) or a
+   corner touches an arc, the reference stops exactly on the corner and dwells there
+   (``DWELL_SAMPLES``) so that the jerk filter, too, reaches the corner at rest.
+2. **Time-optimal speed along the path** (``reachable_speeds``). On an arc-length grid
+   s_0..s_N, the state x = s'^2 and the control u = s'' (constant on each interval:
+   x_{k+1} = x_k + 2 u_k (s_{k+1} - s_k)). At each grid point, with the unit tangent t and the
+   curvature vector kappa n, the per-axis acceleration is a_i = t_i u + kappa n_i x, and
+       |a_i| <= A_i,            x <= F^2, x <= (V_i / |t_i|)^2, kappa x <= a_n,max,
+   F the (dilated, see 4) programmed feed. These constraints are linear in (x, u): the
+   backward pass of TOPP-RA's reachability analysis gives the largest controllable x_k
+   (the end at rest), the greedy forward pass the largest u_k that stays controllable:
+   the time-optimal profile of this discretisation (Pham & Pham 2018, Thm. 1).
+3. **Time** (``sample_time_law``). Between grid points s'' is constant, so the time of an
+   interval is 2 ds / (s'_k + s'_{k+1}) and s, s', s'' are exact at every t = k Ts; the
+   reference is p(s), v = t s', a = t s'' + kappa n s'^2 (contours' relations).
+4. **Jerk** (``moving_average``). The same moving average of N = ceil(max_i 2 A_i / (J_i Ts))
+   samples (T_f = N Ts) on x, v and a of both axes: |v_i|, |a_i| stay within bounds (an
+   average of values within them), the path speed stays below the window's largest, and
+   |a_i[k+1] - a_i[k]| / Ts = |a_i[k+1] - a_i[k+1-N]| / (N Ts) <= 2 A_i / T_f <= J_i. It
+   moves a point of a curve by about a_n T_f^2 / 24 towards its centre (the window's second
+   moment), so step 2 bounds a_n <= 24 FILTER_SHARE corner_tolerance / T_f^2. It averages
+   the speeds of a window: the feed at s is the lowest programmed within a window's travel
+   (v_max T_f) of s. One axis filter for both axes: per-axis lengths would delay the axes
+   differently and leave a straight line.
+
+Where it approximates: the constraints of step 2 hold at the grid points; inside an interval
+on an arc the tangent turns by <= MAX_ANGLE_STEP, which ``PLANNING_MARGIN`` covers. The
+filter's deviation is the second-moment estimate (exact on a circle at constant speed).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from contour_planner.contours import Arc, Line
+from contour_planner.toolpath import FeedLimits, ProgrammedPath, Toolpath, ToolpathError
+from stage_contract.kernels import njit
+
+BLEND_SHARE = 0.45          # share of the corner tolerance for the blend arcs' deviation
+FILTER_SHARE = 0.45         # share of the corner tolerance for the jerk filter's deviation
+PLANNING_MARGIN = 0.985     # the time law plans to this share of V_i and A_i (grid effects)
+MAX_ANGLE_STEP = 0.005      # [rad] largest turn of the tangent over one grid interval
+NODES_PER_RAMP = 60         # grid intervals over the distance of a full-speed ramp
+MAX_NODES = 3_000_000       # grid size cap (the grid coarsens on longer paths)
+TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blend, no stop)
+REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
+MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
+
+LINE, ARC = 0, 1
+
+
+# ---------------------------------------------------------------- geometry as arrays
+
+class Segments:
+    """The blended path as arrays (one row a line or an arc), for the compiled passes.
+
+    ``kind`` LINE/ARC; ``x0, y0`` start point; ``ux, uy`` a line's unit direction; ``cx, cy,
+    radius, phi0, turn`` an arc (turn = +1 counter-clockwise, -1 clockwise); ``length``;
+    ``feed`` [m/s] (inf: a rapid, only the axis limits); ``stop_after``: exact stop at its
+    end; ``move`` the index of the programmed move (-1: a blend)."""
+
+    def __init__(self, rows: list[tuple]):
+        table = np.array(rows, dtype=float).reshape(-1, 14)
+        (self.kind, self.x0, self.y0, self.ux, self.uy, self.cx, self.cy, self.radius,
+         self.phi0, self.turn, self.length, self.feed, stop, move) = table.T.copy()
+        self.kind = self.kind.astype(np.int64)
+        self.stop_after = stop > 0.5
+        self.move = move.astype(np.int64)
+        self.s_start = np.concatenate(([0.0], np.cumsum(self.length)[:-1]))
+
+    def __len__(self):
+        return self.kind.size
+
+
+def _line_row(start, end, feed, move):
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    length = float(np.linalg.norm(end - start))
+    unit = (end - start) / length if length > 0.0 else np.zeros(2)
+    return [LINE, start[0], start[1], unit[0], unit[1], 0, 0, 0, 0, 0, length, feed, 0, move]
+
+
+def _arc_row(arc: Arc, feed, move):
+    start = arc.centre[0] + arc.radius * math.cos(arc.phi_start), \
+        arc.centre[1] + arc.radius * math.sin(arc.phi_start)
+    return [ARC, start[0], start[1], 0, 0, arc.centre[0], arc.centre[1], arc.radius,
+            arc.phi_start, arc.direction, arc.length, feed, 0, move]
+
+
+def _end_tangent(row, at_end: bool) -> np.ndarray:
+    if row[0] == LINE:
+        return np.array([row[3], row[4]])
+    phi = row[8] + (row[9] * row[10] / row[7] if at_end else 0.0)
+    return row[9] * np.array([-math.sin(phi), math.cos(phi)])
+
+
+def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
+    """The programmed moves with a circular blend at every line-line corner (step 1).
+
+    A corner of turning angle theta gets the arc of radius R = deviation / (1 - cos(theta/2))
+    tangent to both lines at d = R tan(theta/2) from the corner (its midpoint is ``deviation``
+    from both lines), d at most half of either line. Corners that touch an arc, and
+    reversals (theta > REVERSAL_ANGLE), are exact stops."""
+    rows = []
+    for index, move in enumerate(path.moves):
+        prim = move.primitive
+        if prim.length < MIN_LENGTH:
+            continue
+        feed = math.inf if move.rapid else float(move.feed)
+        if isinstance(prim, Line):
+            rows.append(_line_row(prim.start, prim.end, feed, index))
+        else:
+            rows.append(_arc_row(prim, feed, index))
+    if not rows:
+        raise ToolpathError("the toolpath has no move of positive length", path.name)
+
+    # corners: (j, theta) between rows j and j+1
+    trims = [[0.0, 0.0] for _ in rows]           # length cut at the start, at the end
+    blends = {}
+    for j in range(len(rows) - 1):
+        before, after = rows[j], rows[j + 1]
+        t1, t2 = _end_tangent(before, True), _end_tangent(after, False)
+        theta = math.atan2(t1[0] * t2[1] - t1[1] * t2[0], float(t1 @ t2))
+        if abs(theta) <= TANGENT_ANGLE:
+            continue
+        if before[0] != LINE or after[0] != LINE or abs(theta) > REVERSAL_ANGLE:
+            before[12] = 1.0
+            continue
+        half = 0.5 * abs(theta)
+        radius = deviation / (1.0 - math.cos(half))
+        reach = radius * math.tan(half)
+        reach = min(reach, 0.5 * before[10], 0.5 * after[10])
+        radius = reach / math.tan(half)
+        trims[j][1], trims[j + 1][0] = reach, reach
+        blends[j] = (theta, radius, reach)
+
+    out = []
+    for j, row in enumerate(rows):
+        if row[0] == LINE and (trims[j][0] > 0.0 or trims[j][1] > 0.0):
+            cut_start, cut_end = trims[j]
+            unit = np.array([row[3], row[4]])
+            start = np.array([row[1], row[2]]) + cut_start * unit
+            trimmed = list(row)
+            trimmed[1], trimmed[2] = start
+            trimmed[10] = max(row[10] - cut_start - cut_end, 0.0)
+            row = trimmed
+        if row[10] > 0.0:
+            out.append(row)
+        if j in blends:
+            theta, radius, reach = blends[j]
+            unit = np.array([row[3], row[4]])
+            corner = np.array([row[1], row[2]]) + (row[10] + reach) * unit
+            start = corner - reach * unit
+            turn = math.copysign(1.0, theta)
+            normal = turn * np.array([-unit[1], unit[0]])
+            centre = start + radius * normal
+            phi0 = math.atan2(start[1] - centre[1], start[0] - centre[0])
+            feed = min(rows[j][11], rows[j + 1][11])
+            out.append([ARC, start[0], start[1], 0, 0, centre[0], centre[1], radius, phi0, turn,
+                        radius * abs(theta), feed, 0, -1])
+        elif row[12] > 0.0 and out:
+            out[-1][12] = 1.0
+    out[-1][12] = 1.0                              # the path ends at rest
+    return Segments(out)
+
+
+def segment_geometry(seg: Segments, index: np.ndarray, sigma: np.ndarray):
+    """Point, unit tangent and curvature vector kappa n of segments ``index`` at local arc
+    lengths ``sigma`` (arrays (n, 2))."""
+    kind = seg.kind[index]
+    line = kind == LINE
+    point, tangent, curvature = (np.empty((index.size, 2)) for _ in range(3))
+    i = index[line]
+    unit = np.column_stack((seg.ux[i], seg.uy[i]))
+    point[line] = np.column_stack((seg.x0[i], seg.y0[i])) + sigma[line, None] * unit
+    tangent[line] = unit
+    curvature[line] = 0.0
+    i = index[~line]
+    radius, turn = seg.radius[i], seg.turn[i]
+    phi = seg.phi0[i] + turn * sigma[~line] / radius
+    radial = np.column_stack((np.cos(phi), np.sin(phi)))
+    point[~line] = np.column_stack((seg.cx[i], seg.cy[i])) + radius[:, None] * radial
+    tangent[~line] = turn[:, None] * np.column_stack((-radial[:, 1], radial[:, 0]))
+    curvature[~line] = -radial / radius[:, None]
+    return point, tangent, curvature
+
+
+# ---------------------------------------------------------------- compiled passes
+
+@njit(cache=True)
+def dilated_feed(s, node_segment, s_start, length, feed, radius):
+    """Per grid point, the lowest feed of the segments within ``radius`` of it along the path
+    (the moving average mixes the speeds of one window's travel)."""
+    out = np.empty(s.size)
+    n = s_start.size
+    for k in range(s.size):
+        j = node_segment[k]
+        f = feed[j]
+        m = j - 1
+        while m >= 0 and s_start[m] + length[m] > s[k] - radius:
+            f = min(f, feed[m])
+            m -= 1
+        m = j + 1
+        while m < n and s_start[m] < s[k] + radius:
+            f = min(f, feed[m])
+            m += 1
+        out[k] = f
+    return out
+
+
+@njit(cache=True)
+def reachable_speeds(ds, x_max, tx, ty, kx, ky, ax, ay):
+    """TOPP-RA on the grid (step 2): x_k = s'^2 at the grid points and u_k = s'' on each
+    interval, for |t_i u + kappa n_i x| <= A_i and x <= x_max at every point, from rest to rest.
+
+    ``ds`` (N-1,) interval lengths (0 at the joins of segments: both sides' constraints hold
+    at the join); ``tx, ty`` tangent, ``kx, ky`` curvature vector at the points. Returns
+    (x (N,), u (N-1,), controllable upper bound K (N,))."""
+    n = x_max.size
+    big = 1e300
+    K = np.empty(n)
+    K[n - 1] = 0.0
+    for k in range(n - 2, -1, -1):
+        X = K[k + 1]
+        two = 2.0 * ds[k]
+        bound = x_max[k]
+        for axis in range(2):
+            c = tx[k] if axis == 0 else ty[k]
+            d = kx[k] if axis == 0 else ky[k]
+            A = ax if axis == 0 else ay
+            if abs(c) < 1e-12:
+                continue
+            # u in [(-A - sgn(c) d x)/|c|, (A - sgn(c) d x)/|c|]
+            slope = -math.copysign(1.0, c) * d / abs(c)
+            coef = 1.0 + two * slope
+            if coef > 0.0:                               # x + 2 ds u_min(x) <= X
+                bound = min(bound, (X + two * A / abs(c)) / coef)
+            elif coef < 0.0:                             # x + 2 ds u_max(x) >= 0
+                bound = min(bound, two * A / abs(c) / -coef)
+        K[k] = max(bound, 0.0)
+    x = np.empty(n)
+    u = np.zeros(max(n - 1, 0))
+    x[0] = 0.0
+    for k in range(n - 1):
+        u_low, u_high = -big, big
+        for axis in range(2):
+            c = tx[k] if axis == 0 else ty[k]
+            d = kx[k] if axis == 0 else ky[k]
+            A = ax if axis == 0 else ay
+            if abs(c) < 1e-12:
+                continue
+            centre = -d * x[k] / c
+            half = A / abs(c)
+            u_low = max(u_low, centre - half)
+            u_high = min(u_high, centre + half)
+        if ds[k] > 0.0:
+            step = min(u_high, (K[k + 1] - x[k]) / (2.0 * ds[k]))
+            u[k] = max(step, u_low)
+            x[k + 1] = min(max(x[k] + 2.0 * ds[k] * u[k], 0.0), K[k + 1])
+        else:
+            u[k] = min(max(0.0, u_low), u_high)
+            x[k + 1] = min(x[k], K[k + 1])
+    return x, u, K
+
+
+@njit(cache=True)
+def sample_time_law(s, x, u, dwell, sample_time):
+    """Steps 2 -> 3: the time of each interval, 2 ds / (s'_k + s'_{k+1}) (``dwell`` [s] added
+    on the zero-length intervals of exact stops, where ``dwell`` > 0), and s, s', s'' and the
+    interval index at t = j Ts, j = 0..ceil(T / Ts); at and after T the end at rest."""
+    n = s.size
+    times = np.zeros(n)
+    for k in range(n - 1):
+        ds = s[k + 1] - s[k]
+        speed_sum = math.sqrt(x[k]) + math.sqrt(x[k + 1])
+        dt = 2.0 * ds / speed_sum if ds > 0.0 else 0.0
+        times[k + 1] = times[k] + dt + dwell[k]
+    total = times[n - 1]
+    count = int(math.ceil(total / sample_time - 1e-9)) + 1
+    sigma = np.empty(count)
+    speed = np.empty(count)
+    accel = np.empty(count)
+    interval = np.empty(count, dtype=np.int64)
+    k = 0
+    for j in range(count):
+        t = j * sample_time
+        if t >= total:
+            sigma[j], speed[j], accel[j], interval[j] = s[n - 1], 0.0, 0.0, n - 2
+            continue
+        while k < n - 2 and times[k + 1] <= t:
+            k += 1
+        tau = t - times[k]
+        v0 = math.sqrt(x[k])
+        if dwell[k] > 0.0:                         # at rest on the stop, then leave from rest
+            tau = max(tau - dwell[k], 0.0)
+        sigma[j] = min(s[k] + v0 * tau + 0.5 * u[k] * tau * tau, s[k + 1])
+        speed[j] = max(v0 + u[k] * tau, 0.0)
+        accel[j] = u[k]
+        if speed[j] == 0.0 and dwell[k] > 0.0:
+            accel[j] = 0.0
+        interval[j] = k
+    return sigma, speed, accel, interval
+
+
+@njit(cache=True)
+def moving_average(raw, length):
+    """Step 4: the mean of the last ``length`` rows of ``raw`` at each row, rows before the
+    first taken as the first. Computed as r[m] + mean(r[j] - r[m]): exact where the window is
+    constant (the rests)."""
+    rows, cols = raw.shape
+    out = np.empty((rows, cols))
+    for m in range(rows):
+        for c in range(cols):
+            acc = 0.0
+            for j in range(m - length + 1, m + 1):
+                acc += raw[max(j, 0), c] - raw[m, c]
+            out[m, c] = raw[m, c] + acc / length
+    return out
+
+
+# ---------------------------------------------------------------- the planner
+
+def filter_samples(limits: FeedLimits, sample_time: float) -> int:
+    """N = ceil(max_i 2 A_i / (J_i Ts)): the moving average's length in samples (>= 1)."""
+    ratio = max(2.0 * a / (j * sample_time) for a, j in zip(limits.acceleration, limits.jerk))
+    return max(1, int(math.ceil(ratio - 1e-9)))
+
+
+def top_path_speed(segments: Segments, limits: FeedLimits) -> float:
+    """The largest path speed anywhere: min(feed, |V|) over the segments."""
+    axis_speed = math.hypot(*limits.velocity)
+    return float(min(np.max(segments.feed), axis_speed))
+
+
+def make_grid(segments: Segments, limits: FeedLimits):
+    """Arc-length grid points of every segment (both ends of each: a join appears twice,
+    with a zero-length interval between): returns (segment index, local sigma, global s)."""
+    top = top_path_speed(segments, limits)
+    ramp = top * top / (2.0 * min(limits.acceleration))
+    step = ramp / NODES_PER_RAMP
+    total = float(segments.length.sum())
+    step = max(step, total / MAX_NODES)
+    sweep = np.where(segments.kind == ARC, segments.length / np.maximum(segments.radius, 1e-300),
+                     0.0)
+    intervals = np.maximum.reduce([np.full(len(segments), 2), np.ceil(segments.length / step),
+                                   np.ceil(sweep / MAX_ANGLE_STEP)]).astype(np.int64)
+    counts = intervals + 1
+    index = np.repeat(np.arange(len(segments)), counts)
+    first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    local_step = np.arange(counts.sum()) - np.repeat(first, counts)
+    sigma = segments.length[index] * local_step / intervals[index]
+    return index, sigma, segments.s_start[index] + sigma
+
+
+def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.001) -> Toolpath:
+    """The planned toolpath of ``path`` under ``limits`` at ``sample_time`` (module docstring)."""
+    if not (math.isfinite(sample_time) and sample_time > 0.0):
+        raise ToolpathError(f"sample_time must be positive, got {sample_time!r}", path.name)
+    window = filter_samples(limits, sample_time)
+    filtered = window > 1
+    blend_share = BLEND_SHARE if filtered else BLEND_SHARE + FILTER_SHARE
+    segments = blend_corners(path, blend_share * limits.corner_tolerance)
+
+    # the grid and its geometry
+    node_segment, sigma, s = make_grid(segments, limits)
+    _, tangent, curvature = segment_geometry(segments, node_segment, sigma)
+    kappa = np.hypot(curvature[:, 0], curvature[:, 1])
+
+    # velocity limits x_max (step 2), the feed dilated by one window's travel (step 4)
+    v_lim = PLANNING_MARGIN * np.asarray(limits.velocity)
+    a_lim = PLANNING_MARGIN * np.asarray(limits.acceleration)
+    filter_time = window * sample_time
+    travel = top_path_speed(segments, limits) * filter_time if filtered else 0.0
+    feed = dilated_feed(s, node_segment, segments.s_start, segments.length, segments.feed,
+                        travel)
+    with np.errstate(divide="ignore"):
+        x_max = np.minimum.reduce([
+            feed ** 2,
+            (v_lim[0] / np.abs(tangent[:, 0])) ** 2,
+            (v_lim[1] / np.abs(tangent[:, 1])) ** 2,
+            # exists u with |t_i u + kappa n_i x| <= A_i for both axes
+            (a_lim[0] * np.abs(tangent[:, 1]) + a_lim[1] * np.abs(tangent[:, 0])) / kappa,
+        ])
+        if filtered:
+            normal_limit = 24.0 * FILTER_SHARE * limits.corner_tolerance / filter_time ** 2
+            x_max = np.minimum(x_max, normal_limit / kappa)
+    # exact stops: both grid points of the stop's join, and the last point
+    last_of_segment = np.cumsum(np.bincount(node_segment, minlength=len(segments))) - 1
+    stops = last_of_segment[segments.stop_after]
+    x_max[stops] = 0.0
+    x_max[np.minimum(stops + 1, s.size - 1)] = 0.0
+    x_max[0] = 0.0
+
+    ds = np.diff(s)
+    ds[last_of_segment[:-1]] = 0.0                 # joins (the two points coincide)
+    x, u, _ = reachable_speeds(ds, x_max, tangent[:, 0], tangent[:, 1], curvature[:, 0],
+                               curvature[:, 1], a_lim[0], a_lim[1])
+
+    # step 3: time, then the reference at the samples
+    dwell = np.zeros(ds.size)
+    inner_stops = stops[stops < s.size - 1]
+    dwell[inner_stops] = (window + 1) * sample_time if filtered else sample_time
+    path_s, speed, accel, interval = sample_time_law(s, x, u, dwell, sample_time)
+    segment = node_segment[interval]
+    local = np.clip(path_s - segments.s_start[segment], 0.0, segments.length[segment])
+    point, tangent_k, curvature_k = segment_geometry(segments, segment, local)
+    raw = np.empty((path_s.size + 1 + (window - 1), 6))
+    raw[0] = (*path.start, 0.0, 0.0, 0.0, 0.0)     # at rest before the start
+    body = slice(1, 1 + path_s.size)
+    raw[body, 0:2] = point
+    raw[body, 2:4] = tangent_k * speed[:, None]
+    raw[body, 4:6] = tangent_k * accel[:, None] + curvature_k * (speed ** 2)[:, None]
+    raw[1 + path_s.size - 1:] = (*path.end, 0.0, 0.0, 0.0, 0.0)   # at rest on the end
+    table = moving_average(raw, window) if filtered else raw[1:]
+    table[0] = (*path.start, 0.0, 0.0, 0.0, 0.0)
+    table[-1] = (*path.end, 0.0, 0.0, 0.0, 0.0)
+    chords = np.hypot(np.diff(table[:, 0]), np.diff(table[:, 1]))
+    arc_length = np.concatenate(([0.0], np.cumsum(chords)))
+    return Toolpath(path.name, path, float(sample_time), table, arc_length)
+
+
+# ---------------------------------------------------------------- checks
+
+@njit(cache=True)
+def _windowed_distance(points, kind, x0, y0, x1, y1, cx, cy, radius, phi0, sweep, turn,
+                       s_start, s_end):
+    n = points.shape[0]
+    m = kind.size
+    out = np.empty(n)
+    current = 0
+    previous_x, previous_y = points[0, 0], points[0, 1]
+    last = 0.0
+    for k in range(n):
+        px, py = points[k, 0], points[k, 1]
+        step = math.hypot(px - previous_x, py - previous_y)
+        previous_x, previous_y = px, py
+        reach = 2.0 * (step + last) + 1e-9
+        best, best_move = 1e300, current
+        j = max(current - 1, 0)
+        while j < m:
+            if j > current + 2 and s_start[j] - s_end[current] > reach:
+                break
+            if kind[j] == LINE:
+                dx, dy = x1[j] - x0[j], y1[j] - y0[j]
+                ll = dx * dx + dy * dy
+                along = 0.0
+                if ll > 0.0:
+                    along = min(max(((px - x0[j]) * dx + (py - y0[j]) * dy) / ll, 0.0), 1.0)
+                d = math.hypot(px - x0[j] - along * dx, py - y0[j] - along * dy)
+            else:
+                rx, ry = px - cx[j], py - cy[j]
+                rho = math.hypot(rx, ry)
+                ang = (turn[j] * (math.atan2(ry, rx) - phi0[j])) % (2.0 * math.pi)
+                if ang <= sweep[j] or sweep[j] >= 2.0 * math.pi - 1e-12:
+                    d = abs(rho - radius[j])
+                else:
+                    e0 = math.hypot(px - (cx[j] + radius[j] * math.cos(phi0[j])),
+                                    py - (cy[j] + radius[j] * math.sin(phi0[j])))
+                    phi1 = phi0[j] + turn[j] * sweep[j]
+                    e1 = math.hypot(px - (cx[j] + radius[j] * math.cos(phi1)),
+                                    py - (cy[j] + radius[j] * math.sin(phi1)))
+                    d = min(e0, e1)
+            if d < best:
+                best, best_move = d, j
+            j += 1
+        out[k] = best
+        last = best
+        current = best_move
+    return out
+
+
+def reference_deviations(toolpath: Toolpath) -> np.ndarray:
+    """Per sample, the distance of the reference to the programmed moves around its place
+    along the path (a sweep that follows the nearest move forward): the exact distance to
+    the path wherever the path does not pass closer again elsewhere, an upper bound of it
+    always. Linear in the samples (``ProgrammedPath.distance`` is samples x moves)."""
+    moves = toolpath.path.moves
+    kind = np.array([LINE if isinstance(m.primitive, Line) else ARC for m in moves])
+    columns = np.zeros((13, len(moves)))
+    lengths = np.array([m.primitive.length for m in moves])
+    for j, move in enumerate(moves):
+        p = move.primitive
+        if isinstance(p, Line):
+            columns[0:4, j] = (*p.start, *p.end)
+        else:
+            columns[4:10, j] = (*p.centre, p.radius, p.phi_start, p.sweep, p.direction)
+    s_end = np.cumsum(lengths)
+    return _windowed_distance(np.ascontiguousarray(toolpath.table[:, 0:2]), kind,
+                              *columns[0:10], s_end - lengths, s_end)
+
+
+def reference_deviation(toolpath: Toolpath) -> float:
+    """Max distance of the planned reference to the programmed path [m]
+    (``reference_deviations``)."""
+    return float(np.max(reference_deviations(toolpath)))
+
+
+__all__ = ["plan_feed", "reference_deviation", "reference_deviations", "blend_corners",
+           "reachable_speeds", "filter_samples", "BLEND_SHARE", "FILTER_SHARE"]
