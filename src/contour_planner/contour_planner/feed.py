@@ -44,7 +44,7 @@ import math
 
 import numpy as np
 
-from contour_planner.contours import Arc, Line
+from contour_planner.contours import Line
 from contour_planner.toolpath import FeedLimits, ProgrammedPath, Toolpath, ToolpathError
 from stage_contract.kernels import njit
 
@@ -71,10 +71,12 @@ class Segments:
     ``feed`` [m/s] (inf: a rapid, only the axis limits); ``stop_after``: exact stop at its
     end; ``move`` the index of the programmed move (-1: a blend)."""
 
-    def __init__(self, rows: list[tuple]):
-        table = np.array(rows, dtype=float).reshape(-1, 14)
+    COLUMNS = ("kind", "x0", "y0", "ux", "uy", "cx", "cy", "radius", "phi0", "turn", "length",
+               "feed", "stop", "move")
+
+    def __init__(self, table: np.ndarray):
         (self.kind, self.x0, self.y0, self.ux, self.uy, self.cx, self.cy, self.radius,
-         self.phi0, self.turn, self.length, self.feed, stop, move) = table.T.copy()
+         self.phi0, self.turn, self.length, self.feed, stop, move) = np.asarray(table).T.copy()
         self.kind = self.kind.astype(np.int64)
         self.stop_after = stop > 0.5
         self.move = move.astype(np.int64)
@@ -84,25 +86,38 @@ class Segments:
         return self.kind.size
 
 
-def _line_row(start, end, feed, move):
-    start, end = np.asarray(start, float), np.asarray(end, float)
-    length = float(np.linalg.norm(end - start))
-    unit = (end - start) / length if length > 0.0 else np.zeros(2)
-    return [LINE, start[0], start[1], unit[0], unit[1], 0, 0, 0, 0, 0, length, feed, 0, move]
+def _move_table(path: ProgrammedPath) -> np.ndarray:
+    """One row (``Segments.COLUMNS``) per programmed move of positive length."""
+    rows = []
+    for index, move in enumerate(path.moves):
+        prim = move.primitive
+        feed = math.inf if move.rapid else float(move.feed)
+        if isinstance(prim, Line):
+            (x0, y0), (x1, y1) = prim.start, prim.end
+            length = math.hypot(x1 - x0, y1 - y0)
+            if length >= MIN_LENGTH:
+                rows.append((LINE, x0, y0, (x1 - x0) / length, (y1 - y0) / length, 0.0, 0.0,
+                             0.0, 0.0, 0.0, length, feed, 0.0, index))
+        else:
+            length = prim.radius * abs(prim.phi_end - prim.phi_start)
+            if length >= MIN_LENGTH:
+                cx, cy = prim.centre
+                rows.append((ARC, cx + prim.radius * math.cos(prim.phi_start),
+                             cy + prim.radius * math.sin(prim.phi_start), 0.0, 0.0, cx, cy,
+                             prim.radius, prim.phi_start, prim.direction, length, feed, 0.0,
+                             index))
+    if not rows:
+        raise ToolpathError("the toolpath has no move of positive length", path.name)
+    return np.array(rows, dtype=float)
 
 
-def _arc_row(arc: Arc, feed, move):
-    start = arc.centre[0] + arc.radius * math.cos(arc.phi_start), \
-        arc.centre[1] + arc.radius * math.sin(arc.phi_start)
-    return [ARC, start[0], start[1], 0, 0, arc.centre[0], arc.centre[1], arc.radius,
-            arc.phi_start, arc.direction, arc.length, feed, 0, move]
-
-
-def _end_tangent(row, at_end: bool) -> np.ndarray:
-    if row[0] == LINE:
-        return np.array([row[3], row[4]])
-    phi = row[8] + (row[9] * row[10] / row[7] if at_end else 0.0)
-    return row[9] * np.array([-math.sin(phi), math.cos(phi)])
+def _tangents(table: np.ndarray, at_end: bool) -> np.ndarray:
+    kind, turn, radius = table[:, 0], table[:, 9], table[:, 7]
+    arc = kind == ARC
+    phi = table[:, 8] + np.where(arc & at_end, turn * table[:, 10] / np.where(arc, radius, 1.0),
+                                 0.0)
+    arc_tangent = turn[:, None] * np.column_stack((-np.sin(phi), np.cos(phi)))
+    return np.where(arc[:, None], arc_tangent, table[:, 3:5])
 
 
 def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
@@ -110,69 +125,57 @@ def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
 
     A corner of turning angle theta gets the arc of radius R = deviation / (1 - cos(theta/2))
     tangent to both lines at d = R tan(theta/2) from the corner (its midpoint is ``deviation``
-    from both lines), d at most half of either line. Corners that touch an arc, and
-    reversals (theta > REVERSAL_ANGLE), are exact stops."""
-    rows = []
-    for index, move in enumerate(path.moves):
-        prim = move.primitive
-        if prim.length < MIN_LENGTH:
-            continue
-        feed = math.inf if move.rapid else float(move.feed)
-        if isinstance(prim, Line):
-            rows.append(_line_row(prim.start, prim.end, feed, index))
-        else:
-            rows.append(_arc_row(prim, feed, index))
-    if not rows:
-        raise ToolpathError("the toolpath has no move of positive length", path.name)
+    from both lines), d at most half of either line (R = d / tan(theta/2) then). Corners that
+    touch an arc, and reversals (theta > REVERSAL_ANGLE), are exact stops."""
+    moves = _move_table(path)
+    count = moves.shape[0]
+    t_end, t_start = _tangents(moves[:-1], True), _tangents(moves[1:], False)
+    theta = np.arctan2(t_end[:, 0] * t_start[:, 1] - t_end[:, 1] * t_start[:, 0],
+                       np.sum(t_end * t_start, axis=1))
+    corner = np.abs(theta) > TANGENT_ANGLE
+    lines = (moves[:-1, 0] == LINE) & (moves[1:, 0] == LINE)
+    blend = corner & lines & (np.abs(theta) <= REVERSAL_ANGLE)
+    moves[:-1, 12] = corner & ~blend                 # exact stops after these moves
 
-    # corners: (j, theta) between rows j and j+1
-    trims = [[0.0, 0.0] for _ in rows]           # length cut at the start, at the end
-    blends = {}
-    for j in range(len(rows) - 1):
-        before, after = rows[j], rows[j + 1]
-        t1, t2 = _end_tangent(before, True), _end_tangent(after, False)
-        theta = math.atan2(t1[0] * t2[1] - t1[1] * t2[0], float(t1 @ t2))
-        if abs(theta) <= TANGENT_ANGLE:
-            continue
-        if before[0] != LINE or after[0] != LINE or abs(theta) > REVERSAL_ANGLE:
-            before[12] = 1.0
-            continue
-        half = 0.5 * abs(theta)
-        radius = deviation / (1.0 - math.cos(half))
-        reach = radius * math.tan(half)
-        reach = min(reach, 0.5 * before[10], 0.5 * after[10])
-        radius = reach / math.tan(half)
-        trims[j][1], trims[j + 1][0] = reach, reach
-        blends[j] = (theta, radius, reach)
+    half = 0.5 * np.abs(theta[blend])
+    radius = deviation / (2.0 * np.sin(0.5 * half) ** 2)       # 1 - cos h = 2 sin^2(h/2)
+    reach = np.minimum.reduce([radius * np.tan(half), 0.5 * moves[:-1, 10][blend],
+                               0.5 * moves[1:, 10][blend]])
+    radius = reach / np.tan(half)
+    cut_end, cut_start = np.zeros(count), np.zeros(count)
+    where = np.flatnonzero(blend)
+    cut_end[where], cut_start[where + 1] = reach, reach
 
-    out = []
-    for j, row in enumerate(rows):
-        if row[0] == LINE and (trims[j][0] > 0.0 or trims[j][1] > 0.0):
-            cut_start, cut_end = trims[j]
-            unit = np.array([row[3], row[4]])
-            start = np.array([row[1], row[2]]) + cut_start * unit
-            trimmed = list(row)
-            trimmed[1], trimmed[2] = start
-            trimmed[10] = max(row[10] - cut_start - cut_end, 0.0)
-            row = trimmed
-        if row[10] > 0.0:
-            out.append(row)
-        if j in blends:
-            theta, radius, reach = blends[j]
-            unit = np.array([row[3], row[4]])
-            corner = np.array([row[1], row[2]]) + (row[10] + reach) * unit
-            start = corner - reach * unit
-            turn = math.copysign(1.0, theta)
-            normal = turn * np.array([-unit[1], unit[0]])
-            centre = start + radius * normal
-            phi0 = math.atan2(start[1] - centre[1], start[0] - centre[0])
-            feed = min(rows[j][11], rows[j + 1][11])
-            out.append([ARC, start[0], start[1], 0, 0, centre[0], centre[1], radius, phi0, turn,
-                        radius * abs(theta), feed, 0, -1])
-        elif row[12] > 0.0 and out:
-            out[-1][12] = 1.0
-    out[-1][12] = 1.0                              # the path ends at rest
-    return Segments(out)
+    # trim the lines: their start moves forward, their length shrinks
+    original = moves.copy()
+    moves[:, 1:3] += cut_start[:, None] * moves[:, 3:5]
+    moves[:, 10] = np.maximum(moves[:, 10] - cut_start - cut_end, 0.0)
+
+    # the blend arcs: from the trimmed end of line j, centre on the inside of the turn
+    unit = original[where, 3:5]
+    corner_point = original[where, 1:3] + original[where, 10:11] * unit
+    arc_start = corner_point - reach[:, None] * unit
+    turn = np.sign(theta[blend])
+    centre = arc_start + (radius * turn)[:, None] * np.column_stack((-unit[:, 1], unit[:, 0]))
+    arcs = np.zeros((where.size, moves.shape[1]))
+    arcs[:, 0] = ARC
+    arcs[:, 1:3] = arc_start
+    arcs[:, 5:7] = centre
+    arcs[:, 7] = radius
+    arcs[:, 8] = np.arctan2(arc_start[:, 1] - centre[:, 1], arc_start[:, 0] - centre[:, 0])
+    arcs[:, 9] = turn
+    arcs[:, 10] = radius * np.abs(theta[blend])
+    arcs[:, 11] = np.minimum(moves[where, 11], moves[where + 1, 11])
+    arcs[:, 13] = -1
+
+    # interleave: move j, then its blend
+    slots = np.zeros((2 * count, moves.shape[1]))
+    keep = np.zeros(2 * count, dtype=bool)
+    slots[0::2], keep[0::2] = moves, moves[:, 10] > 0.0
+    slots[2 * where + 1], keep[2 * where + 1] = arcs, True
+    table = slots[keep]
+    table[-1, 12] = 1.0                            # the path ends at rest
+    return Segments(table)
 
 
 def segment_geometry(seg: Segments, index: np.ndarray, sigma: np.ndarray):
@@ -275,16 +278,15 @@ def reachable_speeds(ds, x_max, tx, ty, kx, ky, ax, ay):
 
 
 @njit(cache=True)
-def sample_time_law(s, x, u, dwell, sample_time):
+def sample_time_law(s, ds, x, u, dwell, sample_time):
     """Steps 2 -> 3: the time of each interval, 2 ds / (s'_k + s'_{k+1}) (``dwell`` [s] added
     on the zero-length intervals of exact stops, where ``dwell`` > 0), and s, s', s'' and the
     interval index at t = j Ts, j = 0..ceil(T / Ts); at and after T the end at rest."""
     n = s.size
     times = np.zeros(n)
     for k in range(n - 1):
-        ds = s[k + 1] - s[k]
         speed_sum = math.sqrt(x[k]) + math.sqrt(x[k + 1])
-        dt = 2.0 * ds / speed_sum if ds > 0.0 else 0.0
+        dt = 2.0 * ds[k] / speed_sum if ds[k] > 0.0 else 0.0
         times[k + 1] = times[k] + dt + dwell[k]
     total = times[n - 1]
     count = int(math.ceil(total / sample_time - 1e-9)) + 1
@@ -304,7 +306,7 @@ def sample_time_law(s, x, u, dwell, sample_time):
         v0 = math.sqrt(x[k])
         if dwell[k] > 0.0:                         # at rest on the stop, then leave from rest
             tau = max(tau - dwell[k], 0.0)
-        sigma[j] = min(s[k] + v0 * tau + 0.5 * u[k] * tau * tau, s[k + 1])
+        sigma[j] = min(s[k] + v0 * tau + 0.5 * u[k] * tau * tau, s[k] + ds[k])
         speed[j] = max(v0 + u[k] * tau, 0.0)
         accel[j] = u[k]
         if speed[j] == 0.0 and dwell[k] > 0.0:
@@ -411,7 +413,7 @@ def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.0
     dwell = np.zeros(ds.size)
     inner_stops = stops[stops < s.size - 1]
     dwell[inner_stops] = (window + 1) * sample_time if filtered else sample_time
-    path_s, speed, accel, interval = sample_time_law(s, x, u, dwell, sample_time)
+    path_s, speed, accel, interval = sample_time_law(s, ds, x, u, dwell, sample_time)
     segment = node_segment[interval]
     local = np.clip(path_s - segments.s_start[segment], 0.0, segments.length[segment])
     point, tangent_k, curvature_k = segment_geometry(segments, segment, local)

@@ -1,0 +1,235 @@
+"""Feed planning (contour_planner.feed): limits, tolerance, corners, stops, ends, optimality."""
+import math
+
+import numpy as np
+import pytest
+
+from contour_planner.contours import Arc, Line, window
+from contour_planner.feed import (PLANNING_MARGIN, blend_corners, filter_samples, plan_feed,
+                                  reachable_speeds, reference_deviation, reference_deviations,
+                                  segment_geometry)
+from contour_planner.toolpath import FeedLimits, Move, ProgrammedPath, ToolpathError
+
+TS = 0.001
+LIMITS = FeedLimits()            # V 0.05, A 0.5, J 50 per axis, tolerance 10 um
+
+
+def polyline(points, feed=0.03, name="poly"):
+    return ProgrammedPath(name, tuple(Move(Line(a, b), feed) for a, b in zip(points, points[1:])))
+
+
+def check_limits(toolpath, limits):
+    """Every sampled-reference check of the issue; returns (speed, table)."""
+    table, ts = toolpath.table, toolpath.sample_time
+    v, a = table[:, 2:4], table[:, 4:6]
+    jerk = np.diff(a, axis=0) / ts
+    for axis in range(2):
+        assert np.max(np.abs(v[:, axis])) <= limits.velocity[axis] * (1 + 1e-9)
+        assert np.max(np.abs(a[:, axis])) <= limits.acceleration[axis] * (1 + 1e-9)
+        assert np.max(np.abs(jerk[:, axis])) <= limits.jerk[axis] * (1 + 1e-6)
+    # at rest exactly on the start and the end
+    np.testing.assert_array_equal(table[0], [*toolpath.path.start, 0, 0, 0, 0])
+    np.testing.assert_array_equal(table[-1], [*toolpath.path.end, 0, 0, 0, 0])
+    # within the corner tolerance of the programmed path everywhere
+    moves = toolpath.path.moves
+    distances = np.array([m.primitive.distance(table[:, 0:2]) for m in moves])
+    assert np.max(np.min(distances, axis=0)) <= limits.corner_tolerance
+    # the columns agree: central differences (bounds A Ts / 2 and ~J Ts, see feed_planning.md)
+    fd_v = (table[2:, 0:2] - table[:-2, 0:2]) / (2 * ts)
+    fd_a = (table[2:, 2:4] - table[:-2, 2:4]) / (2 * ts)
+    assert np.max(np.abs(fd_v - v[1:-1])) <= max(limits.acceleration) * ts
+    assert np.max(np.abs(fd_a - a[1:-1])) <= 2 * max(limits.jerk) * ts
+    speed = np.hypot(v[:, 0], v[:, 1])
+    # path speed below the feed of the move nearest each sample (rapids: axis limits only)
+    feed = np.array([math.inf if m.rapid else m.feed for m in moves])[np.argmin(distances, 0)]
+    assert np.all(speed <= feed * (1 + 1e-9))
+    return speed, table
+
+
+def test_square_corners_are_rounded_without_stopping():
+    side, feed = 0.02, 0.03
+    path = polyline([(0, 0), (side, 0), (side, side), (0, side), (0, 0)], feed)
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, table = check_limits(toolpath, LIMITS)
+    # through each 90 deg corner the speed stays near the blend's sqrt(a_n,max R)
+    n = filter_samples(LIMITS, TS)
+    a_n = 24 * 0.45 * LIMITS.corner_tolerance / (n * TS) ** 2
+    radius = 0.45 * LIMITS.corner_tolerance / (1 - math.cos(math.pi / 4))
+    corners = np.array([[side, 0], [side, side], [0, side]])
+    near = np.min(np.linalg.norm(table[:, None, 0:2] - corners[None], axis=2), axis=1) < 1e-4
+    assert np.min(speed[near]) >= 0.5 * math.sqrt(a_n * radius) > 0.0
+    assert np.max(speed) == pytest.approx(feed, rel=1e-9)
+
+
+def test_blend_arc_geometry_line_line():
+    path = polyline([(0, 0), (0.01, 0), (0.01 + 0.01 * math.cos(1.0), 0.01 * math.sin(1.0))])
+    segments = blend_corners(path, 2e-6)
+    assert list(segments.kind) == [0, 1, 0]
+    radius, theta = segments.radius[1], 1.0
+    assert radius * (1 - math.cos(theta / 2)) == pytest.approx(2e-6, rel=1e-9)
+    reach = radius * math.tan(theta / 2)
+    assert segments.length[0] == pytest.approx(0.01 - reach, rel=1e-12)
+    # the arc is tangent to both lines: it starts where line 1 ends and ends where line 2 starts
+    index = np.array([0, 1, 1, 2])
+    sigma = np.array([segments.length[0], 0.0, segments.length[1], 0.0])
+    point, tangent, _ = segment_geometry(segments, index, sigma)
+    np.testing.assert_allclose(point[0], point[1], atol=1e-15)
+    np.testing.assert_allclose(point[2], point[3], atol=1e-15)
+    np.testing.assert_allclose(tangent[0], tangent[1], atol=1e-12)
+    np.testing.assert_allclose(tangent[2], tangent[3], atol=1e-12)
+
+
+def test_reversal_is_an_exact_stop_on_the_tip():
+    path = polyline([(0, 0), (0.01, 0.005), (0, 0)])
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, table = check_limits(toolpath, LIMITS)
+    at_tip = np.linalg.norm(table[:, 0:2] - [0.01, 0.005], axis=1) < 1e-15
+    assert at_tip.any()
+    assert np.all(speed[at_tip] == 0.0)
+
+
+def test_corner_on_an_arc_is_an_exact_stop():
+    arc = Arc((0.0, 0.005), 0.005, -math.pi / 2, math.pi / 2)     # from (0, 0), heading +x
+    tangent = ProgrammedPath("tangent", (Move(Line((-0.01, 0.0), (0.0, 0.0)), 0.02),
+                                         Move(arc, 0.02)))
+    kinked = ProgrammedPath("kinked", (Move(Line((-0.01, -0.004), (0.0, 0.0)), 0.02),
+                                       Move(arc, 0.02)))
+    speed, table = check_limits(plan_feed(kinked, LIMITS, TS), LIMITS)
+    at_corner = np.linalg.norm(table[:, 0:2], axis=1) < 1e-15
+    assert at_corner.any() and np.all(speed[at_corner] == 0.0)
+    # the tangent join (line into arc, a curvature step) does not slow much
+    smooth = check_limits(plan_feed(tangent, LIMITS, TS), LIMITS)[0]
+    middle = slice(len(smooth) // 4, 3 * len(smooth) // 4)
+    assert np.min(smooth[middle]) > 0.5 * 0.02
+
+
+def test_long_line_cruises_at_the_feed_in_the_optimal_time():
+    feed, length = 0.04, 0.3
+    toolpath = plan_feed(polyline([(0, 0), (length, 0)], feed), LIMITS, TS)
+    speed, _ = check_limits(toolpath, LIMITS)
+    assert np.max(speed) == pytest.approx(feed, rel=1e-9)
+    # trapezoid at the planned acceleration, then the filter's N samples
+    accel = PLANNING_MARGIN * LIMITS.acceleration[0]
+    optimal = length / feed + feed / accel + filter_samples(LIMITS, TS) * TS
+    assert toolpath.duration == pytest.approx(optimal, rel=2e-3)
+
+
+def test_rapid_runs_at_the_axis_limit():
+    path = ProgrammedPath("rapid", (Move(Line((0, 0), (0.1, 0.0)), 0.0, rapid=True),))
+    speed, _ = check_limits(plan_feed(path, LIMITS, TS), LIMITS)
+    assert np.max(speed) == pytest.approx(PLANNING_MARGIN * LIMITS.velocity[0], rel=1e-9)
+
+
+def test_feed_change_is_honoured_on_both_sides():
+    path = ProgrammedPath("feeds", (Move(Line((0, 0), (0.03, 0)), 0.04),
+                                    Move(Line((0.03, 0), (0.05, 0)), 0.01),
+                                    Move(Line((0.05, 0), (0.08, 0)), 0.04)))
+    speed, table = check_limits(plan_feed(path, LIMITS, TS), LIMITS)
+    slow = (table[:, 0] > 0.03) & (table[:, 0] < 0.05)
+    assert np.max(speed[slow]) <= 0.01 * (1 + 1e-9)
+    assert np.max(speed[slow]) == pytest.approx(0.01, rel=1e-6)
+    assert np.max(speed) == pytest.approx(0.04, rel=1e-9)
+
+
+def test_programmed_arcs_and_curvature_steps_within_tolerance():
+    path = ProgrammedPath("window", tuple(Move(p, 0.03) for p in window(0.03, 0.004)[0]))
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, _ = check_limits(toolpath, LIMITS)
+    middle = slice(100, -100)
+    assert np.min(speed[middle]) > 0.5 * 0.03         # tangent joins: no slowing to a stop
+
+
+def test_unequal_axis_limits_on_a_spiral_with_rapids_and_corners():
+    limits = FeedLimits(velocity=(0.05, 0.02), acceleration=(0.8, 0.3), jerk=(80.0, 15.0),
+                        corner_tolerance=2e-5)
+    moves, heading, p = [], 0.0, np.zeros(2)
+    for k in range(60):
+        r = 0.002 + 0.0002 * k
+        if k % 3 == 2:                            # an arc tangent to the line before
+            centre = p + r * np.array([-math.sin(heading), math.cos(heading)])
+            phi0 = math.atan2(*(p - centre)[::-1])
+            arc = Arc(tuple(centre), r, phi0, phi0 + 0.4)
+            moves.append(Move(arc, 0.015))
+            p = centre + r * np.array([math.cos(phi0 + 0.4), math.sin(phi0 + 0.4)])
+            heading += 0.4
+            continue
+        q = p + 0.3 * r * np.array([math.cos(heading), math.sin(heading)])
+        moves.append(Move(Line(tuple(p), tuple(q)), 0.03 if k % 20 < 10 else 0.01,
+                          rapid=(k % 40 == 0)))
+        p = q
+        if k % 3 == 0:
+            heading += 0.3
+    toolpath = plan_feed(ProgrammedPath("spiral", tuple(moves)), limits, TS)
+    check_limits(toolpath, limits)
+    assert reference_deviation(toolpath) == pytest.approx(
+        np.max(toolpath.path.distance(toolpath.table[:, 0:2])), rel=1e-9)
+
+
+def test_reference_deviation_is_the_distance_to_the_path():
+    path = polyline([(0, 0), (0.01, 0), (0.01, 0.01), (0.02, 0.0)])
+    toolpath = plan_feed(path, LIMITS, TS)
+    np.testing.assert_allclose(reference_deviations(toolpath),
+                               path.distance(toolpath.table[:, 0:2]), rtol=1e-9, atol=1e-15)
+
+
+def test_bad_sample_time_is_refused():
+    with pytest.raises(ToolpathError):
+        plan_feed(polyline([(0, 0), (0.01, 0)]), LIMITS, 0.0)
+
+
+class ArcPath:
+    """A single arc in toppra's geometric-path interface (position, tangent, curvature)."""
+
+    def __init__(self, segments):
+        self.segments = segments
+
+    def __call__(self, s, order=0):
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        point, tangent, curvature = segment_geometry(self.segments,
+                                                     np.zeros(s.size, dtype=np.int64), s)
+        return (point, tangent, curvature)[order]
+
+    @property
+    def dof(self):
+        return 2
+
+    @property
+    def path_interval(self):
+        return np.array([0.0, self.segments.length[0]])
+
+
+def test_reachability_pass_agrees_with_toppra():
+    toppra = pytest.importorskip("toppra")
+    velocity, accel = np.array([0.05, 0.04]), np.array([0.5, 0.3])
+    arc = Arc((0.0, 0.0), 0.005, 0.0, 1.5 * math.pi)
+    segments = blend_corners(ProgrammedPath("arc", (Move(arc, 1.0),)), 1e-6)
+    s = np.linspace(0.0, segments.length[0], 401)
+    _, tangent, curvature = segment_geometry(segments, np.zeros(s.size, dtype=np.int64), s)
+    with np.errstate(divide="ignore"):
+        x_max = np.minimum.reduce([(velocity[0] / np.abs(tangent[:, 0])) ** 2,
+                                   (velocity[1] / np.abs(tangent[:, 1])) ** 2,
+                                   (accel[0] * np.abs(tangent[:, 1])
+                                    + accel[1] * np.abs(tangent[:, 0]))
+                                   / np.hypot(*curvature.T)])
+    x_max[[0, -1]] = 0.0
+    x, u, _ = reachable_speeds(np.diff(s), x_max, tangent[:, 0], tangent[:, 1],
+                               curvature[:, 0], curvature[:, 1], accel[0], accel[1])
+    constraints = [toppra.constraint.JointVelocityConstraint(np.column_stack((-velocity, velocity))),
+                   toppra.constraint.JointAccelerationConstraint(
+                       np.column_stack((-accel, accel)),
+                       discretization_scheme=toppra.constraint.DiscretizationType.Collocation)]
+    instance = toppra.algorithm.TOPPRA(constraints, ArcPath(segments), gridpoints=s,
+                                       solver_wrapper="seidel")
+    sdd, sd, _ = instance.compute_parameterization(0.0, 0.0)
+    # the same discretisation (collocation at the grid points): the same speeds to 1e-3 of the
+    # top speed (toppra's solver stops short of the bounds by ~2e-4), the same time to 1e-4
+    np.testing.assert_allclose(np.sqrt(x), sd, atol=1e-3 * np.max(sd))
+
+    def duration(speed):
+        return np.sum(2 * np.diff(s) / (speed[1:] + speed[:-1]))
+    assert duration(np.sqrt(x)) == pytest.approx(duration(sd), rel=1e-4)
+    assert duration(np.sqrt(x)) <= duration(sd)
+    # and the profile is feasible at the grid points
+    a = tangent[:-1] * u[:, None] + curvature[:-1] * x[:-1, None]
+    assert np.all(np.abs(a) <= accel * (1 + 1e-9))
+    assert np.all(np.abs(tangent) * np.sqrt(x)[:, None] <= velocity * (1 + 1e-9))
