@@ -9,14 +9,16 @@ Three layers, each a plain value:
     [m/s] or marked as a rapid (G0, or the travel between the strokes of a drawing).
     Consecutive moves join end to start. Splines and Béziers of the source are already
     lines and arcs here, within the reader's chord tolerance. Readers:
-    ``gcode.read_gcode``, ``dxf.read_dxf``, ``svg.read_svg``.
+    ``gcode.read_gcode``, ``dxf.read_dxf``, ``svg.read_svg``; ``toolpath_files.read_path``
+    picks one by the file's suffix.
 ``FeedLimits``
     What the feed planner must honour: the programmed feed, per-axis velocity,
     acceleration and jerk limits, and the corner tolerance (how far the reference may
     leave the programmed path where it rounds a corner instead of stopping).
 ``Toolpath``
     The planned reference: x, y, vx, vy, ax, ay at every sample t = k Ts (k = 0..n),
-    at rest at both ends (``feed.plan_feed``). It has the interface of a Table 1
+    at rest at both ends (``feed.plan_feed``; ``toolpath_files.load_toolpath`` reads and
+    plans a file). It has the interface of a Table 1
     ``Contour`` (``name``, ``duration``, ``start``, ``end``, ``sample(t)``,
     ``distance(points)``, ``primitives``), so the planner node, the batch engine, the
     report and the sweep take either.
@@ -29,8 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
-
 import numpy as np
 
 from contour_planner.contours import Arc, Line, Primitive
@@ -228,34 +228,5 @@ class Toolpath:
         return self.path.distance(points)
 
 
-def read_path(file: str | Path, *, chord_tolerance: float = 1e-6,
-              default_feed: float = FeedLimits.default_feed) -> ProgrammedPath:
-    """The programmed path of a G-code, DXF or SVG file, by its suffix."""
-    file = Path(file)
-    suffix = file.suffix.lower()
-    if not file.is_file():
-        raise ToolpathError(f"no such toolpath file: {file}")
-    if suffix in GCODE_SUFFIXES:
-        from contour_planner import gcode
-        return gcode.read_gcode(file, default_feed=default_feed)
-    if suffix in DXF_SUFFIXES:
-        from contour_planner import dxf
-        return dxf.read_dxf(file, chord_tolerance=chord_tolerance, feed=default_feed)
-    if suffix in SVG_SUFFIXES:
-        from contour_planner import svg
-        return svg.read_svg(file, chord_tolerance=chord_tolerance, feed=default_feed)
-    raise ToolpathError(f"unknown toolpath format {suffix!r} of {file}; known: "
-                        f"{', '.join(TOOLPATH_SUFFIXES)}")
-
-
-def load_toolpath(file: str | Path, limits: FeedLimits | None = None, *,
-                  sample_time: float = 0.001, chord_tolerance: float = 1e-6) -> Toolpath:
-    """Read ``file`` (``read_path``) and plan its feed (``feed.plan_feed``)."""
-    from contour_planner.feed import plan_feed
-    limits = limits or FeedLimits()
-    path = read_path(file, chord_tolerance=chord_tolerance, default_feed=limits.default_feed)
-    return plan_feed(path, limits, sample_time)
-
-
 __all__ = ["Arc", "Line", "Move", "ProgrammedPath", "FeedLimits", "Toolpath", "ToolpathError",
-           "read_path", "load_toolpath", "primitive_bounds", "TOOLPATH_SUFFIXES"]
+           "primitive_bounds", "TOOLPATH_SUFFIXES"]
