@@ -1,0 +1,27 @@
+%
+(tight corners: a star of acute points and an incremental zigzag)
+N10 G17 G21 G90
+N20 G0 X0 Y14 (the first point: the top of the star)
+N30 G1 F900
+N40 X-2.0572 Y2.8316
+N50 X-13.3148 Y4.3262
+N60 X-3.3287 Y-1.0816
+N70 X-8.229 Y-11.3262
+N80 X0 Y-3.5
+N90 X8.229 Y-11.3262
+N100 X3.3287 Y-1.0816
+N110 X13.3148 Y4.3262
+N120 X2.0572 Y2.8316
+N130 X0 Y14
+N140 G0 X-12 Y-26 ; to the zigzag
+N150 G91 (incremental)
+N160 G1 X2 Y8
+N170 G1 X2 Y-8
+N180 G1 X2 Y8
+N190 G1 X2 Y-8
+N200 G1 X2 Y8
+N210 G1 X2 Y-8
+N220 G90
+N230 G1 X10 Y-20
+N240 M2
+%
