@@ -5,9 +5,10 @@ chord tolerance, pieces chained end to start, chains joined by rapids. No ROS.
     Lines and circular arcs through a dense polyline of samples of a smooth curve, greedy:
     from sample i, the farthest sample j such that the arc through samples i, (i+j)/2 and j
     (a line when they are collinear) passes within ``tolerance`` of every sample between
-    (exact point-to-arc distance). Each primitive starts and ends on a sample, so the
-    chain is continuous; with samples whose own chord error is e_s, the curve lies within
-    about tolerance + e_s of the primitives.
+    and of the middle of every chord between (exact point-to-arc distance: where an arc
+    bulges most from the sampled polyline). Each primitive starts and ends on a sample, so
+    the chain is continuous; with samples whose own chord error is e_s, the curve lies
+    within about tolerance + e_s of the primitives.
 ``chain_pieces(pieces, start)``
     Greedy nearest: from ``start`` (the origin for a DXF drawing), the piece with the
     endpoint nearest the current point is taken (reversed when its end is the nearer),
@@ -69,8 +70,12 @@ def _fits(points: np.ndarray, i: int, j: int, tolerance: float) -> Primitive | N
         return None
     if primitive.length <= 0.0:
         return None
-    if j - i > 1 and primitive.distance(points[i + 1:j]).max() > tolerance:
-        return None
+    if j - i > 1:
+        covered = points[i:j + 1]
+        middles = 0.5 * (covered[1:] + covered[:-1])
+        if max(primitive.distance(covered[1:-1]).max(), primitive.distance(middles).max()) \
+                > tolerance:
+            return None
     return primitive
 
 
