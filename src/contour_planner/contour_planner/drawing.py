@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from contour_planner.contours import Arc, Line, Primitive
-from contour_planner.toolpath import Move, ProgrammedPath, ToolpathError, primitive_end, primitive_start
+from contour_planner.programmed import Move, ProgrammedPath, ToolpathError, primitive_end, primitive_start
 
 CHAIN_TOLERANCE = 1e-6          # [m]: endpoints closer than this are one point of a chain
 JOIN_GAP = 1e-12                # [m]: a gap below this needs no bridging line

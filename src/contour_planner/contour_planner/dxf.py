@@ -28,7 +28,7 @@ import numpy as np
 
 from contour_planner.contours import Arc, Line
 from contour_planner.drawing import Piece, chain_pieces, fit_lines_and_arcs, programmed_path
-from contour_planner.toolpath import ProgrammedPath, ToolpathError
+from contour_planner.programmed import ProgrammedPath, ToolpathError
 
 # $INSUNITS code -> metres per drawing unit (0, unitless: mm assumed)
 INSUNITS_METRES = {0: 1e-3, 1: 0.0254, 2: 0.3048, 4: 1e-3, 5: 1e-2, 6: 1.0, 8: 2.54e-8,
@@ -103,7 +103,7 @@ def read_dxf(file: str | Path, *, chord_tolerance: float = 1e-6, feed: float = 0
              name: str | None = None) -> ProgrammedPath:
     """The programmed path of the DXF file ``file`` [m, m/s]; ``chord_tolerance`` [m]:
     how far a spline's lines and arcs may lie from it."""
-    import ezdxf
+    import ezdxf  # on demand: slow to import, only a DXF file needs it
 
     file = Path(file)
     if not (math.isfinite(chord_tolerance) and chord_tolerance > 0.0):

@@ -40,7 +40,7 @@ import re
 from pathlib import Path
 
 from contour_planner.contours import Arc, Line
-from contour_planner.toolpath import Move, ProgrammedPath, ToolpathError, primitive_end
+from contour_planner.programmed import Move, ProgrammedPath, ToolpathError, primitive_end
 
 MM = 1e-3                        # [m] per mm (G21)
 INCH = 0.0254                    # [m] per inch (G20)

@@ -33,7 +33,7 @@ import numpy as np
 
 from contour_planner.contours import Arc, Line
 from contour_planner.drawing import Piece, fit_lines_and_arcs, programmed_path, sample_curve
-from contour_planner.toolpath import ProgrammedPath, ToolpathError
+from contour_planner.programmed import ProgrammedPath, ToolpathError
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
 LENGTH_METRES = {"mm": 1e-3, "cm": 1e-2, "in": 0.0254, "pt": 0.0254 / 72.0,
@@ -117,6 +117,7 @@ def _stage(z: complex, unit: float) -> np.ndarray:
 
 
 def _segment_primitives(segment, unit: float, chord_tolerance: float, where: str):
+    # svgpathtools on demand: slow to import, only an SVG file needs it
     from svgpathtools import Arc as SvgArc
     from svgpathtools import Line as SvgLine
 
@@ -148,6 +149,7 @@ def read_svg(file: str | Path, *, chord_tolerance: float = 1e-6, feed: float = 0
              name: str | None = None) -> ProgrammedPath:
     """The programmed path of the SVG file ``file`` [m, m/s]; ``chord_tolerance`` [m]:
     how far the lines and arcs of a Bézier or an elliptical arc may lie from it."""
+    # svgpathtools on demand: slow to import, only an SVG file needs it
     from svgpathtools import Arc as SvgArc
     from svgpathtools import Document
 
