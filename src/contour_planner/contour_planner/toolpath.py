@@ -10,7 +10,7 @@ Three layers, each a plain value:
     Consecutive moves join end to start. Splines and Béziers of the source are already
     lines and arcs here, within the reader's chord tolerance. Readers:
     ``gcode.read_gcode``, ``dxf.read_dxf``, ``svg.read_svg``; ``toolpath_files.read_path``
-    picks one by the file's suffix.
+    picks one by the file's suffix. The types live in ``programmed``.
 ``FeedLimits``
     What the feed planner must honour: the programmed feed, per-axis velocity,
     acceleration and jerk limits, and the corner tolerance (how far the reference may
@@ -31,120 +31,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
 import numpy as np
 
 from contour_planner.contours import Arc, Line, Primitive
+from contour_planner.programmed import (Move, PathDistanceIndex, ProgrammedPath,  # noqa: F401
+                                        ToolpathError, primitive_bounds, primitive_end,
+                                        primitive_start)
 
 # file suffixes of each reader (case-insensitive)
 GCODE_SUFFIXES = (".nc", ".ngc", ".gcode", ".tap", ".cnc")
 DXF_SUFFIXES = (".dxf",)
 SVG_SUFFIXES = (".svg",)
 TOOLPATH_SUFFIXES = GCODE_SUFFIXES + DXF_SUFFIXES + SVG_SUFFIXES
-
-
-class ToolpathError(ValueError):
-    """A toolpath that cannot be read or planned. ``where`` names the place in the source
-    (``part.nc:12``, ``gear.dxf: LINE #3``) when there is one; it starts the message."""
-
-    def __init__(self, message: str, where: str = ""):
-        super().__init__(f"{where}: {message}" if where else message)
-        self.where = where
-
-
-@dataclass(frozen=True)
-class Move:
-    """One programmed move: ``primitive`` (a Line or an Arc, metres), its programmed
-    ``feed`` [m/s] (ignored for a rapid: rapids run at the axis limits), ``rapid``, and
-    ``source``, where it was programmed (``part.nc:12``)."""
-
-    primitive: Primitive
-    feed: float
-    rapid: bool = False
-    source: str = ""
-
-
-def primitive_start(primitive: Primitive) -> np.ndarray:
-    return primitive.point(np.zeros(1))[0]
-
-
-def primitive_end(primitive: Primitive) -> np.ndarray:
-    return primitive.point(np.array([primitive.length]))[0]
-
-
-def primitive_bounds(primitive: Primitive) -> tuple[float, float, float, float]:
-    """Exact bounding box (xmin, ymin, xmax, ymax) of a line or an arc: an arc's box
-    includes each axis extreme (angle 0, pi/2, pi, 3 pi/2) its sweep passes."""
-    if isinstance(primitive, Line):
-        (x0, y0), (x1, y1) = primitive.start, primitive.end
-        return min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)
-    points = [primitive_start(primitive), primitive_end(primitive)]
-    low, high = sorted((primitive.phi_start, primitive.phi_end))
-    first = math.ceil(low / (math.pi / 2))
-    for k in range(first, first + 5):
-        angle = k * math.pi / 2
-        if angle > high:
-            break
-        points.append(np.asarray(primitive.centre)
-                      + primitive.radius * np.array([math.cos(angle), math.sin(angle)]))
-    points = np.array(points)
-    return (float(points[:, 0].min()), float(points[:, 1].min()),
-            float(points[:, 0].max()), float(points[:, 1].max()))
-
-
-@dataclass(frozen=True)
-class ProgrammedPath:
-    """A named chain of moves (``name``: the file's stem). ``JOIN_TOLERANCE`` is how far
-    one move's end may lie from the next one's start (a reader's rounding)."""
-
-    name: str
-    moves: tuple[Move, ...]
-
-    JOIN_TOLERANCE = 1e-9       # [m]
-
-    def __post_init__(self):
-        if not self.moves:
-            raise ToolpathError("the toolpath has no moves", self.name)
-        for before, after in zip(self.moves, self.moves[1:]):
-            gap = float(np.linalg.norm(primitive_end(before.primitive)
-                                       - primitive_start(after.primitive)))
-            if gap > self.JOIN_TOLERANCE:
-                raise ToolpathError(f"move does not start where the one before ends "
-                                    f"(gap {gap:.3g} m)", after.source or self.name)
-        for move in self.moves:
-            if not (move.rapid or (math.isfinite(move.feed) and move.feed > 0.0)):
-                raise ToolpathError(f"feed must be positive, got {move.feed!r}",
-                                    move.source or self.name)
-
-    @property
-    def primitives(self) -> tuple[Primitive, ...]:
-        return tuple(m.primitive for m in self.moves)
-
-    @property
-    def start(self) -> np.ndarray:
-        return primitive_start(self.moves[0].primitive)
-
-    @property
-    def end(self) -> np.ndarray:
-        return primitive_end(self.moves[-1].primitive)
-
-    @property
-    def length(self) -> float:
-        return float(sum(m.primitive.length for m in self.moves))
-
-    def bounds(self) -> tuple[float, float, float, float]:
-        """Bounding box (xmin, ymin, xmax, ymax) of the whole path [m]."""
-        boxes = np.array([primitive_bounds(m.primitive) for m in self.moves])
-        return (float(boxes[:, 0].min()), float(boxes[:, 1].min()),
-                float(boxes[:, 2].max()), float(boxes[:, 3].max()))
-
-    def distance(self, points: np.ndarray) -> np.ndarray:
-        """Exact Euclidean distance of each row of ``points`` (x, y) to the programmed
-        path: the minimum over its lines and arcs."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        best = np.full(points.shape[0], np.inf)
-        for primitive in self.primitives:
-            np.minimum(best, primitive.distance(points), out=best)
-        return best
 
 
 @dataclass(frozen=True)
@@ -154,8 +53,8 @@ class FeedLimits:
     ``velocity``, ``acceleration``, ``jerk``: per-axis limits (x, y) [m/s, m/s^2, m/s^3]
     of the reference. ``corner_tolerance`` [m]: how far the reference may leave the
     programmed path where it rounds a corner or a curvature step instead of stopping.
-    ``default_feed`` [m/s]: the feed of a move whose source programs none (DXF, SVG, a
-    G-code file before its first F)."""
+    ``default_feed`` [m/s]: the feed of a drawing's moves (DXF and SVG program none; a
+    G-code file must program F before its first feed move)."""
 
     velocity: tuple[float, float] = (0.05, 0.05)
     acceleration: tuple[float, float] = (0.5, 0.5)

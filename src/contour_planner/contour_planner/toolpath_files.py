@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from contour_planner import gcode
 from contour_planner.feed import plan_feed
 from contour_planner.toolpath import (DXF_SUFFIXES, GCODE_SUFFIXES, SVG_SUFFIXES,
                                       TOOLPATH_SUFFIXES, FeedLimits, ProgrammedPath, Toolpath,
@@ -12,16 +13,17 @@ from contour_planner.toolpath import (DXF_SUFFIXES, GCODE_SUFFIXES, SVG_SUFFIXES
 
 def read_path(file: str | Path, *, chord_tolerance: float = 1e-6,
               default_feed: float = FeedLimits.default_feed) -> ProgrammedPath:
-    """The programmed path of a G-code, DXF or SVG file, by its suffix."""
+    """The programmed path of a G-code, DXF or SVG file, by its suffix. ``default_feed``
+    [m/s] is the feed of a DXF or SVG drawing (which programs none); a G-code file must
+    program F before its first feed move (``gcode.read_gcode`` refuses it otherwise)."""
     file = Path(file)
     suffix = file.suffix.lower()
     if not file.is_file():
         raise ToolpathError(f"no such toolpath file: {file}")
     if suffix in GCODE_SUFFIXES:
-        from contour_planner import gcode        # each reader loads only for its format
-        return gcode.read_gcode(file, default_feed=default_feed)
+        return gcode.read_gcode(file)
     if suffix in DXF_SUFFIXES:
-        from contour_planner import dxf          # (ezdxf: ~0.3 s to import)
+        from contour_planner import dxf          # on demand: ezdxf takes ~0.3 s to import
         return dxf.read_dxf(file, chord_tolerance=chord_tolerance, feed=default_feed)
     if suffix in SVG_SUFFIXES:
         from contour_planner import svg          # (svgpathtools imports scipy)
