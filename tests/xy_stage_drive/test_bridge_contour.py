@@ -302,15 +302,26 @@ def test_fault_mid_run_leaves_a_readable_bag(tmp_path, make_preset):
     port = free_udp_port()
     process = start_emulator(port, "--preset", str(preset_path), "--contour", "star")
     proxy = UdpFaultProxy(("127.0.0.1", port))
-    timer = threading.Timer(2.0, lambda: setattr(proxy.to_drive, "drop", 1.0))   # mid-run
-    timer.start()
+    stop = threading.Event()
+
+    def drop_mid_run():
+        # mid-run by progress, not wall time: once 1500 packets (commands, 1.5 s of the
+        # 4 s contour) have reached the drive, however long the start took
+        while not stop.wait(0.01):
+            if proxy.counts["to_drive"] >= 1500:
+                proxy.to_drive.drop = 1.0
+                return
+
+    dropper = threading.Thread(target=drop_mid_run, daemon=True)
+    dropper.start()
     try:
         summary = run_graph(RunOptions(
             preset=load_preset(preset_path), contour="star", controller="afsmc",
             out=tmp_path / "run", mode="realtime", rerun=None, progress=False,
             drive=f"udp://127.0.0.1:{proxy.address[1]}", drive_id="xy-emulator"))
     finally:
-        timer.cancel()
+        stop.set()
+        dropper.join(timeout=5)
         proxy.close()
         process.terminate()
         process.communicate(timeout=10)
