@@ -1,7 +1,7 @@
 """Benchmark of the networked drive (issue: drive bridge timing), side by side in one run.
 
     .venv/bin/python bench/bench_drive.py [--contours star,circle,four_leaf,window]
-        [--laws sgn,sat,afsmc] [--no-faults] [--json FILE]
+        [--laws sgn,sat,afsmc] [--no-faults] [--json FILE] [--drive-cpu N]
 
 1. Every contour x law of the reference preset, product defaults (200 ms watchdogs, full
    speed), in real time: through the bridge to the drive emulator (a separate process, as
@@ -14,6 +14,9 @@
    the drive's: deadlines it served without the answer to the state before, which also
    counts answers that came after the deadline), ATE; then a table of the ratios bridge /
    simulated stage and the targets.
+   With ``--drive-cpu N`` the emulator runs on CPU N alone and the benchmark (graph, bare
+   loop, simulated stage) on the other CPUs: a real drive computes on a processor of its
+   own, not on the host's; without it, both share every CPU (the harder case).
 2. Fault injection through a UDP proxy (bridge <-> proxy <-> emulator), each fault from
    steady motion: the time until an ERROR on /diagnostics and both axes at rest; and the
    authenticated link: a key mismatch (no session, never enabled) and a stranger without
@@ -45,10 +48,15 @@ LAWS = ("sgn", "sat", "afsmc")
 RTT_P50_US, RTT_P99_US, LATE_RATE, ATE_RATIO = 1000.0, 5000.0, 0.005, 1.25
 
 
+DRIVE_CPU: int | None = None      # --drive-cpu: the emulator's own CPU (None: shared)
+
+
 def start_emulator(port: int, contour: str) -> subprocess.Popen:
     process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
                                 "--port", str(port), "--contour", contour, "--duration", "120"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if DRIVE_CPU is not None:
+        os.sched_setaffinity(process.pid, {DRIVE_CPU})
     time.sleep(1.0)
     if process.poll() is not None:
         raise RuntimeError(f"drive emulator did not start: {process.communicate()[1].strip()}")
@@ -290,8 +298,20 @@ def main() -> None:
     parser.add_argument("--laws", default=",".join(LAWS))
     parser.add_argument("--no-faults", action="store_true", help="skip the fault injection")
     parser.add_argument("--json", default=None, help="write every number here too")
+    parser.add_argument("--drive-cpu", type=int, default=None,
+                        help="run the emulator on this CPU alone, the rest on the others")
     args = parser.parse_args()
     isolate()
+    global DRIVE_CPU
+    if args.drive_cpu is not None:
+        others = os.sched_getaffinity(0) - {args.drive_cpu}
+        if args.drive_cpu not in os.sched_getaffinity(0) or not others:
+            parser.error(f"--drive-cpu {args.drive_cpu}: needs one of the CPUs "
+                         f"{sorted(os.sched_getaffinity(0))} and at least one more")
+        DRIVE_CPU = args.drive_cpu
+        os.sched_setaffinity(0, others)
+        print(f"emulator on CPU {DRIVE_CPU}; graph, bare loop and simulated stage on CPU(s) "
+              f"{', '.join(map(str, sorted(others)))}")
     contours, laws = args.contours.split(","), args.laws.split(",")
     print(f"machine: {os.cpu_count()} cores (nproc), load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
