@@ -113,6 +113,12 @@ def test_distance_to_path_is_exact():
     assert circle.distance(np.array([[0.0, 0.026]]))[0] == pytest.approx(0.001)
 
 
+def test_distance_to_a_zero_length_line_is_the_distance_to_its_point():
+    points = np.array([[3.0, 4.0], [1.0, 2.0], [-2.0, 2.0]])
+    distance = Line((1.0, 2.0), (1.0, 2.0)).distance(points)
+    np.testing.assert_allclose(distance, [math.sqrt(8.0), 0.0, 3.0], rtol=1e-15, atol=0.0)
+
+
 def test_offset_and_size_parameters():
     shifted = make_contour("circle", circle_radius=0.01, offset=(0.1, -0.2))
     assert shifted.length == pytest.approx(2 * math.pi * 0.01)

@@ -50,8 +50,11 @@ class Line:
         return np.zeros((sigma.size, 2))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """Euclidean distance of each row of ``points`` to the segment."""
+        """Euclidean distance of each row of ``points`` to the segment (to its point, if it
+        has zero length)."""
         start = np.asarray(self.start)
+        if self.length == 0.0:
+            return np.linalg.norm(points - start, axis=1)
         unit = self._unit()
         along = np.clip((points - start) @ unit, 0.0, self.length)
         return np.linalg.norm(points - (start + along[:, None] * unit), axis=1)
