@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 from contour_planner.contours import Arc, Line, window
-from contour_planner.feed import (PLANNING_MARGIN, blend_corners, filter_samples, plan_feed,
-                                  reachable_speeds, reference_deviation, reference_deviations,
-                                  segment_geometry)
+from contour_planner.feed import (FILTER_SHARE, PLANNING_MARGIN, blend_corners,
+                                  filter_samples, moving_average, moving_average_direct,
+                                  plan_feed, reachable_speeds, reference_deviation,
+                                  reference_deviations, segment_geometry)
 from contour_planner.toolpath import FeedLimits, Move, ProgrammedPath, ToolpathError
 
 TS = 0.001
@@ -88,19 +89,116 @@ def test_reversal_is_an_exact_stop_on_the_tip():
     assert np.all(speed[at_tip] == 0.0)
 
 
-def test_corner_on_an_arc_is_an_exact_stop():
+def incoming(kind, heading, length=0.005, radius=0.004):
+    """A move that ends at (0, 0) heading ``heading``: a line (kind 0) or an arc turning
+    counter-clockwise (kind +1) or clockwise (kind -1) of radius ``radius``."""
+    if kind == 0:
+        return Line((-length * math.cos(heading), -length * math.sin(heading)), (0.0, 0.0))
+    centre = (-kind * radius * math.sin(heading), kind * radius * math.cos(heading))
+    phi_end = math.atan2(-centre[1], -centre[0])
+    return Arc(centre, radius, phi_end - kind * length / radius, phi_end)
+
+
+def outgoing(kind, heading, length=0.005, radius=0.004, start=(0.0, 0.0)):
+    """A move that starts at ``start`` heading ``heading`` (kinds as ``incoming``)."""
+    x, y = start
+    if kind == 0:
+        return Line((x, y), (x + length * math.cos(heading), y + length * math.sin(heading)))
+    centre = (x - kind * radius * math.sin(heading), y + kind * radius * math.cos(heading))
+    phi_start = math.atan2(y - centre[1], x - centre[0])
+    return Arc(centre, radius, phi_start, phi_start + kind * length / radius)
+
+
+# (kind in, kind out, turn at the corner): line-arc, arc-line, arc-arc; both turning
+# directions; each arc turning with the corner (concave to it) and against it (convex)
+ARC_CORNERS = [(a, b, turn) for a in (0, 1, -1) for b in (0, 1, -1) if (a, b) != (0, 0)
+               for turn in (1.0, -1.0)]
+
+
+@pytest.mark.parametrize("kind_in, kind_out, turn", ARC_CORNERS)
+def test_corner_next_to_an_arc_is_blended_tangent_within_tolerance(kind_in, kind_out, turn):
+    path = ProgrammedPath("corner", (Move(incoming(kind_in, 0.3), 0.02),
+                                     Move(outgoing(kind_out, 0.3 + turn), 0.02)))
+    deviation = 0.45 * LIMITS.corner_tolerance
+    segments = blend_corners(path, deviation)
+    # move, blend, move: a trimmed arc stays an arc, trimmed by at most half
+    assert list(segments.move) == [0, -1, 1] and not segments.stop_after[:-1].any()
+    assert list(segments.kind[[0, 2]]) == [int(kind_in != 0), int(kind_out != 0)]
+    assert np.all(segments.length[[0, 2]] >= 0.5 * 0.005 * (1 - 1e-12))
+    # the blend turns with the corner and is tangent to both moves at its ends
+    assert segments.turn[1] == turn
+    index = np.array([0, 1, 1, 2])
+    sigma = np.array([segments.length[0], 0.0, segments.length[1], 0.0])
+    point, tangent, _ = segment_geometry(segments, index, sigma)
+    np.testing.assert_allclose(point[0], point[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(point[2], point[3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tangent[0], tangent[1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tangent[2], tangent[3], rtol=0, atol=1e-9)
+    # the trimmed moves lie on the programmed ones; the blend within its deviation of them
+    ends = segment_geometry(segments, np.array([0, 0, 2, 2]),
+                            np.array([0.0, segments.length[0], 0.0, segments.length[2]]))[0]
+    assert np.max(path.distance(ends)) <= 1e-15
+    blend = segment_geometry(segments, np.ones(2001, dtype=np.int64),
+                             np.linspace(0.0, segments.length[1], 2001))[0]
+    assert np.max(path.distance(blend)) <= deviation
+    assert np.max(path.distance(blend)) >= 0.8 * deviation          # and uses most of it
+    # planned: through the corner near the blend's sqrt(a_n,max R), never stopping
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, table = check_limits(toolpath, LIMITS)
+    n = filter_samples(LIMITS, TS)
+    a_n = 24 * FILTER_SHARE * LIMITS.corner_tolerance / (n * TS) ** 2
+    near = np.linalg.norm(table[:, 0:2], axis=1) < 2e-4
+    assert near.any()
+    assert np.min(speed[near]) >= 0.5 * math.sqrt(a_n * segments.radius[1]) > 1e-3
+
+
+def test_reversal_next_to_an_arc_is_an_exact_stop_on_the_corner():
+    path = ProgrammedPath("reversal", (Move(incoming(0, 0.0), 0.02),
+                                       Move(outgoing(1, math.pi), 0.02)))
+    assert blend_corners(path, 4.5e-6).stop_after[0]
+    speed, table = check_limits(plan_feed(path, LIMITS, TS), LIMITS)
+    at_corner = np.linalg.norm(table[:, 0:2], axis=1) < 1e-15
+    assert at_corner.any() and np.all(speed[at_corner] == 0.0)
+
+
+def test_tangent_join_into_an_arc_does_not_slow_much():
     arc = Arc((0.0, 0.005), 0.005, -math.pi / 2, math.pi / 2)     # from (0, 0), heading +x
     tangent = ProgrammedPath("tangent", (Move(Line((-0.01, 0.0), (0.0, 0.0)), 0.02),
                                          Move(arc, 0.02)))
-    kinked = ProgrammedPath("kinked", (Move(Line((-0.01, -0.004), (0.0, 0.0)), 0.02),
-                                       Move(arc, 0.02)))
-    speed, table = check_limits(plan_feed(kinked, LIMITS, TS), LIMITS)
-    at_corner = np.linalg.norm(table[:, 0:2], axis=1) < 1e-15
-    assert at_corner.any() and np.all(speed[at_corner] == 0.0)
-    # the tangent join (line into arc, a curvature step) does not slow much
+    assert list(blend_corners(tangent, 4.5e-6).kind) == [0, 1]       # no blend, no stop
     smooth = check_limits(plan_feed(tangent, LIMITS, TS), LIMITS)[0]
     middle = slice(len(smooth) // 4, 3 * len(smooth) // 4)
     assert np.min(smooth[middle]) > 0.5 * 0.02
+
+
+def test_outline_of_teeth_never_stops_between_its_ends():
+    # per tooth: a line, a corner, a convex (clockwise) arc over the tip, a corner, a line,
+    # a corner, a concave (counter-clockwise) arc at the root, a corner
+    moves, start, heading = [], (0.0, 0.0), 0.0
+    for _ in range(4):
+        for kind, corner in ((0, -0.5), (-1, -0.5), (0, 0.4), (1, 0.4)):
+            move = outgoing(kind, heading, 0.003, 0.002, start)
+            moves.append(Move(move, 0.02))
+            start = tuple(move.point(np.array([move.length]))[0])
+            heading += kind * move.length / 0.002 + corner
+    path = ProgrammedPath("teeth", tuple(moves))
+    segments = blend_corners(path, 0.45 * LIMITS.corner_tolerance)
+    assert np.sum(segments.move == -1) == len(moves) - 1
+    assert not segments.stop_after[:-1].any()
+    speed, table = check_limits(plan_feed(path, LIMITS, TS), LIMITS)
+    inside = np.linalg.norm(table[:, 0:2] - path.start, axis=1) > 1e-3
+    inside &= np.linalg.norm(table[:, 0:2] - path.end, axis=1) > 1e-3
+    assert np.min(speed[inside]) > 1e-3
+
+
+def test_running_moving_average_is_the_direct_one():
+    rng = np.random.default_rng(3)
+    raw = np.cumsum(rng.normal(size=(5000, 6)), axis=0) * 1e-3
+    raw[1000:1100] = raw[1000]                                       # a rest
+    for length in (1, 7, 20):
+        running, direct = moving_average(raw, length), moving_average_direct(raw, length)
+        assert np.max(np.abs(running - direct)) <= 1e-12 * np.max(np.abs(direct))
+        np.testing.assert_array_equal(running[1000 + length - 1:1100], raw[1000:1100 - length + 1])
 
 
 def test_long_line_cruises_at_the_feed_in_the_optimal_time():

@@ -57,6 +57,8 @@ MAX_NODES = 3_000_000       # grid size cap (the grid coarsens on longer paths)
 TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blend, no stop)
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
+BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
+BISECTIONS = 24             # bisection steps of log r for a blend next to an arc
 
 LINE, ARC = 0, 1
 
@@ -120,51 +122,277 @@ def _tangents(table: np.ndarray, at_end: bool) -> np.ndarray:
     return np.where(arc[:, None], arc_tangent, table[:, 3:5])
 
 
-def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
-    """The programmed moves with a circular blend at every line-line corner (step 1).
+# ---------------------------------------------------------------- blends next to arcs
+#
+# A move as a row of the move table: kind, x0, y0, ux, uy (a line), cx, cy, radius, phi0,
+# turn (an arc), length. At a corner P between move a (in) and move b (out) of signed turn
+# theta (side s = sign theta: the blend's centre is on the inside of the turn), the blend
+# of radius r is the circle tangent to both: its centre Q lies on both offsets of distance
+# r towards side s, a line's offset the parallel line through x0 + s r n (n = (-uy, ux)),
+# an arc's the concentric circle of radius R - s turn r (R - r on its inside, R + r on its
+# outside). Q is an intersection of the two offsets; it touches each move at the foot of
+# Q on it (Q - s r n on a line, C + R (Q - C) / |Q - C| on a circle).
 
-    A corner of turning angle theta gets the arc of radius R = deviation / (1 - cos(theta/2))
-    tangent to both lines at d = R tan(theta/2) from the corner (its midpoint is ``deviation``
-    from both lines), d at most half of either line (R = d / tan(theta/2) then). Corners that
-    touch an arc, and reversals (theta > REVERSAL_ANGLE), are exact stops."""
+@njit(cache=True)
+def _row_distance(row, px, py):
+    """Distance of the point (px, py) to the move ``row`` (the segment, the arc)."""
+    if row[0] == LINE:
+        along = min(max((px - row[1]) * row[3] + (py - row[2]) * row[4], 0.0), row[10])
+        return math.hypot(px - row[1] - along * row[3], py - row[2] - along * row[4])
+    cx, cy, radius, phi0, turn = row[5], row[6], row[7], row[8], row[9]
+    sweep = row[10] / radius
+    rx, ry = px - cx, py - cy
+    angle = (turn * (math.atan2(ry, rx) - phi0)) % (2.0 * math.pi)
+    if angle <= sweep or sweep >= 2.0 * math.pi - 1e-12:
+        return abs(math.hypot(rx, ry) - radius)
+    phi1 = phi0 + turn * sweep
+    return min(math.hypot(px - row[1], py - row[2]),
+               math.hypot(px - cx - radius * math.cos(phi1), py - cy - radius * math.sin(phi1)))
+
+
+@njit(cache=True)
+def _line_circle(ox, oy, ux, uy, cx, cy, rho):
+    """Intersections of the line o + t u (|u| = 1) with the circle |X - c| = rho:
+    t = -b +- sqrt(b^2 - |w|^2 + rho^2), w = o - c, b = w.u. Returns (count, x1, y1, x2, y2)."""
+    wx, wy = ox - cx, oy - cy
+    b = wx * ux + wy * uy
+    disc = b * b - (wx * wx + wy * wy) + rho * rho
+    if disc < 0.0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    root = math.sqrt(disc)
+    t1, t2 = -b - root, -b + root
+    return 2, ox + t1 * ux, oy + t1 * uy, ox + t2 * ux, oy + t2 * uy
+
+
+@njit(cache=True)
+def _circle_circle(x1, y1, rho1, x2, y2, rho2):
+    """Intersections of |X - c1| = rho1 and |X - c2| = rho2: on the line of centres at
+    a = (rho1^2 - rho2^2 + D^2) / (2 D) from c1, +- sqrt(rho1^2 - a^2) across it."""
+    dx, dy = x2 - x1, y2 - y1
+    dist = math.hypot(dx, dy)
+    if dist <= 0.0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    a = (rho1 * rho1 - rho2 * rho2 + dist * dist) / (2.0 * dist)
+    h2 = rho1 * rho1 - a * a
+    if h2 < 0.0:
+        return 0, 0.0, 0.0, 0.0, 0.0
+    h = math.sqrt(h2)
+    mx, my = x1 + a * dx / dist, y1 + a * dy / dist
+    return 2, mx - h * dy / dist, my + h * dx / dist, mx + h * dy / dist, my - h * dx / dist
+
+
+@njit(cache=True)
+def _foot(row, side, r, qx, qy):
+    """Where the circle (Q, r) on ``side`` of the move touches its line or circle."""
+    if row[0] == LINE:                                   # Q - s r n
+        return qx + side * r * row[4], qy - side * r * row[3]
+    dx, dy = qx - row[5], qy - row[6]
+    dist = math.hypot(dx, dy)
+    if dist <= 0.0:
+        return math.nan, math.nan
+    return row[5] + row[7] * dx / dist, row[6] + row[7] * dy / dist
+
+
+@njit(cache=True)
+def _trim(row, fx, fy, incoming):
+    """Length of the move between the foot (fx, fy) and the corner: back from its end
+    (``incoming``) or on from its start; and the tangent's turn over that length."""
+    if row[0] == LINE:
+        if incoming:
+            ex, ey = row[1] + row[10] * row[3], row[2] + row[10] * row[4]
+            return (ex - fx) * row[3] + (ey - fy) * row[4], 0.0
+        return (fx - row[1]) * row[3] + (fy - row[2]) * row[4], 0.0
+    radius, turn = row[7], row[9]
+    corner_angle = row[8] + (turn * row[10] / radius if incoming else 0.0)
+    angle = math.atan2(fy - row[6], fx - row[5])
+    sweep = (turn * (corner_angle - angle) if incoming else turn * (angle - corner_angle))
+    sweep = sweep % (2.0 * math.pi)
+    return radius * sweep, turn * sweep
+
+
+@njit(cache=True)
+def _offset(row, side, r):
+    """The move's offset by r to ``side``: (is_line, x, y, ux, uy, rho): a line through
+    (x, y) along u, or the circle about (x, y) of radius rho = R - s turn r."""
+    if row[0] == LINE:
+        return True, row[1] - side * r * row[4], row[2] + side * r * row[3], row[3], row[4], 0.0
+    return False, row[5], row[6], 0.0, 0.0, row[7] - side * row[9] * r
+
+
+@njit(cache=True)
+def _blend_at_radius(a, b, theta, r, deviation, samples):
+    """The blend of radius r between moves a and b (corner turn theta), if it is valid:
+    returns (ok, trim of a, trim of b, Q_x, Q_y, start angle on the blend, sweep).
+    Valid: both feet within the half of their move next to the corner (trim in (0, L/2]),
+    both at distance r from Q, the blend's turn s sweep equal to the tangent's turn along
+    the path it replaces (turn over a's trim + theta + turn over b's trim: no loop, no wrong
+    side), and its distance to a and b at most ``deviation`` (``_blend_deviation``)."""
+    side = 1.0 if theta > 0.0 else -1.0
+    a_line, ax, ay, aux, auy, arho = _offset(a, side, r)
+    b_line, bx, by, bux, buy, brho = _offset(b, side, r)
+    if (not a_line and arho <= 0.0) or (not b_line and brho <= 0.0):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if a_line and b_line:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0      # line-line: blend_corners' formula
+    if a_line:
+        count, x1, y1, x2, y2 = _line_circle(ax, ay, aux, auy, bx, by, brho)
+    elif b_line:
+        count, x1, y1, x2, y2 = _line_circle(bx, by, bux, buy, ax, ay, arho)
+    else:
+        count, x1, y1, x2, y2 = _circle_circle(ax, ay, arho, bx, by, brho)
+    best = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    best_trim = math.inf
+    for k in range(count):
+        qx, qy = (x1, y1) if k == 0 else (x2, y2)
+        fax, fay = _foot(a, side, r, qx, qy)
+        fbx, fby = _foot(b, side, r, qx, qy)
+        trim_a, turn_a = _trim(a, fax, fay, True)
+        trim_b, turn_b = _trim(b, fbx, fby, False)
+        if not (0.0 < trim_a <= 0.5 * a[10] and 0.0 < trim_b <= 0.5 * b[10]):
+            continue
+        slack = 1e-12 + 1e-12 * r
+        if (abs(math.hypot(fax - qx, fay - qy) - r) > slack
+                or abs(math.hypot(fbx - qx, fby - qy) - r) > slack):
+            continue
+        phi_start = math.atan2(fay - qy, fax - qx)
+        sweep = (side * (math.atan2(fby - qy, fbx - qx) - phi_start)) % (2.0 * math.pi)
+        if abs(side * sweep - (turn_a + theta + turn_b)) > 1e-6:     # not a loop
+            continue
+        if trim_a + trim_b < best_trim:
+            best_trim = trim_a + trim_b
+            best = (True, trim_a, trim_b, qx, qy, phi_start, sweep)
+    ok, trim_a, trim_b, qx, qy, phi_start, sweep = best
+    if ok and _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples) > deviation:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    return best
+
+
+@njit(cache=True)
+def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples):
+    """An upper bound of the blend's largest distance to the moves a and b: at M =
+    ``samples`` points X_k of the blend, f_k = min(dist(X_k, a), dist(X_k, b)); f is
+    1-Lipschitz and a point of the blend between X_k and X_k+1 lies within arc lengths
+    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there."""
+    h = r * abs(signed_sweep) / (samples - 1)
+    worst, previous = 0.0, 0.0
+    for k in range(samples):
+        phi = phi_start + signed_sweep * k / (samples - 1)
+        x, y = qx + r * math.cos(phi), qy + r * math.sin(phi)
+        f = min(_row_distance(a, x, y), _row_distance(b, x, y))
+        if k > 0:
+            worst = max(worst, 0.5 * (f + previous + h))
+        previous = f
+    return worst
+
+
+@njit(cache=True)
+def arc_corner_blends(table, corners, theta, deviation, samples, bisections):
+    """The blends of the corners ``corners`` (index j: between moves j and j+1, at least
+    one an arc; turn theta[j]): per corner (ok, trim of j, trim of j+1, Q_x, Q_y, r, start
+    angle, sweep). r: the largest valid radius (``_blend_at_radius``) found by bisection of
+    log r between r_hi 1e-4 and r_hi = 4 min(R_line, d_half / tan(theta/2)), R_line the
+    line-line radius of ``deviation`` and d_half half the shorter move; ok False (an exact
+    stop) when not even r_hi 1e-4 is valid."""
+    out = np.zeros((corners.size, 8))
+    for i in range(corners.size):
+        j = corners[i]
+        a, b, turn = table[j], table[j + 1], theta[j]
+        half = 0.5 * abs(turn)
+        r_line = deviation / (2.0 * math.sin(0.5 * half) ** 2)
+        r_high = 4.0 * min(r_line, 0.5 * min(a[10], b[10]) / math.tan(half))
+        r_low = 1e-4 * r_high
+        found = _blend_at_radius(a, b, turn, r_low, deviation, samples)
+        if not found[0]:
+            continue
+        radius = r_low
+        trial = _blend_at_radius(a, b, turn, r_high, deviation, samples)
+        if trial[0]:
+            found, radius = trial, r_high
+        else:
+            for _ in range(bisections):
+                middle = math.sqrt(r_low * r_high)
+                trial = _blend_at_radius(a, b, turn, middle, deviation, samples)
+                if trial[0]:
+                    found, radius, r_low = trial, middle, middle
+                else:
+                    r_high = middle
+        ok, trim_a, trim_b, qx, qy, phi_start, sweep = found
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = 1.0, trim_a, trim_b, qx
+        out[i, 4], out[i, 5], out[i, 6], out[i, 7] = qy, radius, phi_start, sweep
+    return out
+
+
+def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
+    """The programmed moves with a circular blend at every corner it can round (step 1).
+
+    Line-line: a corner of turning angle theta gets the arc of radius
+    R = deviation / (1 - cos(theta/2)) tangent to both lines at d = R tan(theta/2) from the
+    corner (its midpoint is ``deviation`` from both lines), d at most half of either line
+    (R = d / tan(theta/2) then). A corner next to an arc gets the circle tangent to both
+    moves (``arc_corner_blends``) of the largest radius whose distance to them is at most
+    ``deviation`` and whose feet lie in the halves of the moves next to the corner; a
+    trimmed arc stays an arc. Corners with no such blend, and reversals
+    (theta > REVERSAL_ANGLE), are exact stops."""
     moves = _move_table(path)
     count = moves.shape[0]
     t_end, t_start = _tangents(moves[:-1], True), _tangents(moves[1:], False)
     theta = np.arctan2(t_end[:, 0] * t_start[:, 1] - t_end[:, 1] * t_start[:, 0],
                        np.sum(t_end * t_start, axis=1))
     corner = np.abs(theta) > TANGENT_ANGLE
+    turnable = corner & (np.abs(theta) <= REVERSAL_ANGLE)
     lines = (moves[:-1, 0] == LINE) & (moves[1:, 0] == LINE)
-    blend = corner & lines & (np.abs(theta) <= REVERSAL_ANGLE)
-    moves[:-1, 12] = corner & ~blend                 # exact stops after these moves
+    line_corners = np.flatnonzero(turnable & lines)
+    arc_corners = np.flatnonzero(turnable & ~lines)
 
-    half = 0.5 * np.abs(theta[blend])
+    # line-line corners: the closed form
+    half = 0.5 * np.abs(theta[line_corners])
     radius = deviation / (2.0 * np.sin(0.5 * half) ** 2)       # 1 - cos h = 2 sin^2(h/2)
-    reach = np.minimum.reduce([radius * np.tan(half), 0.5 * moves[:-1, 10][blend],
-                               0.5 * moves[1:, 10][blend]])
+    reach = np.minimum.reduce([radius * np.tan(half), 0.5 * moves[line_corners, 10],
+                               0.5 * moves[line_corners + 1, 10]])
     radius = reach / np.tan(half)
-    cut_end, cut_start = np.zeros(count), np.zeros(count)
-    where = np.flatnonzero(blend)
-    cut_end[where], cut_start[where + 1] = reach, reach
+    unit = moves[line_corners, 3:5]
+    corner_point = moves[line_corners, 1:3] + moves[line_corners, 10:11] * unit
+    arc_start = corner_point - reach[:, None] * unit
+    turn = np.sign(theta[line_corners])
+    centre = arc_start + (radius * turn)[:, None] * np.column_stack((-unit[:, 1], unit[:, 0]))
+    line_blends = np.column_stack((
+        reach, reach, centre, radius,
+        np.arctan2(arc_start[:, 1] - centre[:, 1], arc_start[:, 0] - centre[:, 0]),
+        np.abs(theta[line_corners])))
 
-    # trim the lines: their start moves forward, their length shrinks
-    original = moves.copy()
-    moves[:, 1:3] += cut_start[:, None] * moves[:, 3:5]
+    # corners next to an arc: the tangent circle of the largest radius that fits
+    found = arc_corner_blends(moves, arc_corners, theta, deviation, BLEND_SAMPLES, BISECTIONS)
+    ok = found[:, 0] > 0.5
+    where = np.concatenate((line_corners, arc_corners[ok]))
+    blends = np.concatenate((line_blends, found[ok, 1:]))
+    order = np.argsort(where, kind="stable")
+    where, blends = where[order], blends[order]
+    moves[:-1, 12] = corner
+    moves[where, 12] = 0.0                           # exact stops after the others
+
+    # trim the moves: the start moves forward (a line along u, an arc by its angle), the
+    # length shrinks
+    cut_end, cut_start = np.zeros(count), np.zeros(count)
+    cut_end[where], cut_start[where + 1] = blends[:, 0], blends[:, 1]
+    line = moves[:, 0] == LINE
+    moves[line, 1:3] += cut_start[line, None] * moves[line, 3:5]
+    arc = ~line
+    moves[arc, 8] += moves[arc, 9] * cut_start[arc] / moves[arc, 7]
+    moves[arc, 1] = moves[arc, 5] + moves[arc, 7] * np.cos(moves[arc, 8])
+    moves[arc, 2] = moves[arc, 6] + moves[arc, 7] * np.sin(moves[arc, 8])
     moves[:, 10] = np.maximum(moves[:, 10] - cut_start - cut_end, 0.0)
 
-    # the blend arcs: from the trimmed end of line j, centre on the inside of the turn
-    unit = original[where, 3:5]
-    corner_point = original[where, 1:3] + original[where, 10:11] * unit
-    arc_start = corner_point - reach[:, None] * unit
-    turn = np.sign(theta[blend])
-    centre = arc_start + (radius * turn)[:, None] * np.column_stack((-unit[:, 1], unit[:, 0]))
+    # the blend arcs, turning towards the inside of the corner
+    centre, radius, phi_start, sweep = blends[:, 2:4], blends[:, 4], blends[:, 5], blends[:, 6]
     arcs = np.zeros((where.size, moves.shape[1]))
     arcs[:, 0] = ARC
-    arcs[:, 1:3] = arc_start
+    arcs[:, 1] = centre[:, 0] + radius * np.cos(phi_start)
+    arcs[:, 2] = centre[:, 1] + radius * np.sin(phi_start)
     arcs[:, 5:7] = centre
     arcs[:, 7] = radius
-    arcs[:, 8] = np.arctan2(arc_start[:, 1] - centre[:, 1], arc_start[:, 0] - centre[:, 0])
-    arcs[:, 9] = turn
-    arcs[:, 10] = radius * np.abs(theta[blend])
+    arcs[:, 8] = phi_start
+    arcs[:, 9] = np.sign(theta[where])
+    arcs[:, 10] = radius * sweep
     arcs[:, 11] = np.minimum(moves[where, 11], moves[where + 1, 11])
     arcs[:, 13] = -1
 
@@ -318,17 +546,39 @@ def sample_time_law(s, ds, x, u, dwell, sample_time):
 @njit(cache=True)
 def moving_average(raw, length):
     """Step 4: the mean of the last ``length`` rows of ``raw`` at each row, rows before the
-    first taken as the first. Computed as r[m] + mean(r[j] - r[m]): exact where the window is
-    constant (the rests)."""
+    first taken as the first. A running sum, S[m] = S[m-1] + r[m] - r[m-length], recomputed
+    directly every ``length`` rows (so its rounding does not accumulate): O(rows). Where
+    the window is constant (the rests) the row itself, exactly."""
     rows, cols = raw.shape
     out = np.empty((rows, cols))
+    total = np.empty(cols)
+    same = 0                                       # rows up to m equal to row m
     for m in range(rows):
+        equal = m > 0
         for c in range(cols):
-            acc = 0.0
-            for j in range(m - length + 1, m + 1):
-                acc += raw[max(j, 0), c] - raw[m, c]
-            out[m, c] = raw[m, c] + acc / length
+            equal = equal and raw[m, c] == raw[m - 1, c]
+        same = same + 1 if equal else 1
+        if m % length == 0:                        # the direct sum
+            for c in range(cols):
+                acc = 0.0
+                for j in range(m - length + 1, m + 1):
+                    acc += raw[max(j, 0), c]
+                total[c] = acc
+        else:
+            for c in range(cols):
+                total[c] += raw[m, c] - raw[max(m - length, 0), c]
+        if same >= length or same == m + 1:        # a constant window
+            out[m] = raw[m]
+        else:
+            for c in range(cols):
+                out[m, c] = total[c] / length
     return out
+
+
+def moving_average_direct(raw, length):
+    """``moving_average`` by the direct sum of each window (O(rows length)), for tests."""
+    padded = np.concatenate((np.repeat(raw[:1], length - 1, axis=0), raw))
+    return np.array([padded[m:m + length].mean(axis=0) for m in range(raw.shape[0])])
 
 
 # ---------------------------------------------------------------- the planner
