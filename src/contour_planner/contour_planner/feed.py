@@ -9,9 +9,14 @@ rest on the path's start and end. Four steps:
    tangent points lie d = R tan(theta/2) from the corner and its largest distance to the two
    lines (its midpoint's) is R (1 - cos(theta/2)) <= delta_b = BLEND_SHARE * corner_tolerance:
    R = delta_b / (1 - cos(theta/2)), d limited to half of each line (R = d / tan(theta/2) then).
-   Its feed is the lower of its neighbours'. Where the path reverses (theta = 180 deg) or a
-   corner touches an arc, the reference stops exactly on the corner and dwells there
-   (``DWELL_SAMPLES``) so that the jerk filter, too, reaches the corner at rest.
+   At a corner next to an arc (line-arc, arc-line, arc-arc), the blend is the circle tangent
+   to both moves: its centre on both offsets by r towards the inside of the turn (a line's
+   parallel, an arc's concentric circle of radius R -+ r), r the largest (bisection of
+   log r) whose distance to the two moves is <= delta_b and whose tangent points lie in the
+   halves of the moves next to the corner; a trimmed arc stays an arc. A blend takes the
+   lower feed of its neighbours. Where the path reverses (theta = 180 deg) or no such
+   blend exists, the reference stops exactly on the corner and dwells there (N + 1 samples)
+   so that the jerk filter, too, reaches the corner at rest.
 2. **Time-optimal speed along the path** (``reachable_speeds``). On an arc-length grid
    s_0..s_N, the state x = s'^2 and the control u = s'' (constant on each interval:
    x_{k+1} = x_k + 2 u_k (s_{k+1} - s_k)). At each grid point, with the unit tangent t and the
@@ -58,7 +63,7 @@ TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blen
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
-BISECTIONS = 24             # bisection steps of log r for a blend next to an arc
+BISECTIONS = 14             # bisection steps of log r for a blend next to an arc
 
 LINE, ARC = 0, 1
 
@@ -262,17 +267,19 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
             best_trim = trim_a + trim_b
             best = (True, trim_a, trim_b, qx, qy, phi_start, sweep)
     ok, trim_a, trim_b, qx, qy, phi_start, sweep = best
-    if ok and _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples) > deviation:
+    if ok and _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples,
+                               deviation) > deviation:
         return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     return best
 
 
 @njit(cache=True)
-def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples):
+def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
     """An upper bound of the blend's largest distance to the moves a and b: at M =
     ``samples`` points X_k of the blend, f_k = min(dist(X_k, a), dist(X_k, b)); f is
     1-Lipschitz and a point of the blend between X_k and X_k+1 lies within arc lengths
-    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there."""
+    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there.
+    Returns early once the bound exceeds ``limit``."""
     h = r * abs(signed_sweep) / (samples - 1)
     worst, previous = 0.0, 0.0
     for k in range(samples):
@@ -281,6 +288,8 @@ def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples):
         f = min(_row_distance(a, x, y), _row_distance(b, x, y))
         if k > 0:
             worst = max(worst, 0.5 * (f + previous + h))
+            if worst > limit:
+                return worst
         previous = f
     return worst
 
