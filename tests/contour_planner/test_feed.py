@@ -152,6 +152,24 @@ def test_corner_next_to_an_arc_is_blended_tangent_within_tolerance(kind_in, kind
     assert np.min(speed[near]) >= 0.5 * math.sqrt(a_n * segments.radius[1]) > 1e-3
 
 
+@pytest.mark.parametrize("kind_in, kind_out", [(0, 1), (-1, 0), (1, -1), (1, 1)])
+@pytest.mark.parametrize("turn", [1e-3, -1e-3, 3.0, -3.0])
+def test_small_and_sharp_corners_next_to_arcs_are_blended(kind_in, kind_out, turn):
+    path = ProgrammedPath("corner", (Move(incoming(kind_in, 0.3), 0.02),
+                                     Move(outgoing(kind_out, 0.3 + turn), 0.02)))
+    deviation = 0.45 * LIMITS.corner_tolerance
+    segments = blend_corners(path, deviation)
+    assert list(segments.move) == [0, -1, 1] and not segments.stop_after[:-1].any()
+    point, tangent, _ = segment_geometry(segments, np.array([0, 1, 1, 2]),
+                                         np.array([segments.length[0], 0.0,
+                                                   segments.length[1], 0.0]))
+    assert np.max(np.abs(point[[0, 2]] - point[[1, 3]])) <= 1e-12
+    assert np.max(np.abs(tangent[[0, 2]] - tangent[[1, 3]])) <= 1e-9
+    blend = segment_geometry(segments, np.ones(501, dtype=np.int64),
+                             np.linspace(0.0, segments.length[1], 501))[0]
+    assert np.max(path.distance(blend)) <= deviation
+
+
 def test_reversal_next_to_an_arc_is_an_exact_stop_on_the_corner():
     path = ProgrammedPath("reversal", (Move(incoming(0, 0.0), 0.02),
                                        Move(outgoing(1, math.pi), 0.02)))

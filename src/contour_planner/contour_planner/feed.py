@@ -63,7 +63,9 @@ TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blen
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
-BISECTIONS = 14             # bisection steps of log r for a blend next to an arc
+BISECTIONS = 12             # bisection steps of log r (within a decade), blends next to arcs
+SCAN_DECADES = 6            # decades below the first guess searched for a valid blend radius
+TANGENT_GAP = 1e-9          # largest tangent mismatch at the ends of a blend next to an arc
 
 LINE, ARC = 0, 1
 
@@ -216,6 +218,21 @@ def _trim(row, fx, fy, incoming):
 
 
 @njit(cache=True)
+def _tangent_gap(row, trim, incoming, side, phi):
+    """|tangent of the move at ``trim`` from its corner end - tangent of the blend (turning
+    ``side``) at its angle ``phi``|."""
+    bx, by = -side * math.sin(phi), side * math.cos(phi)
+    if row[0] == LINE:
+        return math.hypot(row[3] - bx, row[4] - by)
+    radius, turn = row[7], row[9]
+    if incoming:
+        angle = row[8] + turn * (row[10] - trim) / radius
+    else:
+        angle = row[8] + turn * trim / radius
+    return math.hypot(-turn * math.sin(angle) - bx, turn * math.cos(angle) - by)
+
+
+@njit(cache=True)
 def _offset(row, side, r):
     """The move's offset by r to ``side``: (is_line, x, y, ux, uy, rho): a line through
     (x, y) along u, or the circle about (x, y) of radius rho = R - s turn r."""
@@ -231,7 +248,9 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
     Valid: both feet within the half of their move next to the corner (trim in (0, L/2]),
     both at distance r from Q, the blend's turn s sweep equal to the tangent's turn along
     the path it replaces (turn over a's trim + theta + turn over b's trim: no loop, no wrong
-    side), and its distance to a and b at most ``deviation`` (``_blend_deviation``)."""
+    side), its tangents at its ends those of the trimmed moves (to ``TANGENT_GAP``: rounding
+    on radii tiny next to the coordinates), and its distance to a and b at most
+    ``deviation`` (``_blend_deviation``)."""
     side = 1.0 if theta > 0.0 else -1.0
     a_line, ax, ay, aux, auy, arho = _offset(a, side, r)
     b_line, bx, by, bux, buy, brho = _offset(b, side, r)
@@ -262,6 +281,10 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
         phi_start = math.atan2(fay - qy, fax - qx)
         sweep = (side * (math.atan2(fby - qy, fbx - qx) - phi_start)) % (2.0 * math.pi)
         if abs(side * sweep - (turn_a + theta + turn_b)) > 1e-6:     # not a loop
+            continue
+        if (_tangent_gap(a, trim_a, True, side, phi_start) > TANGENT_GAP
+                or _tangent_gap(b, trim_b, False, side, phi_start + side * sweep)
+                > TANGENT_GAP):
             continue
         if trim_a + trim_b < best_trim:
             best_trim = trim_a + trim_b
@@ -298,33 +321,40 @@ def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
 def arc_corner_blends(table, corners, theta, deviation, samples, bisections):
     """The blends of the corners ``corners`` (index j: between moves j and j+1, at least
     one an arc; turn theta[j]): per corner (ok, trim of j, trim of j+1, Q_x, Q_y, r, start
-    angle, sweep). r: the largest valid radius (``_blend_at_radius``) found by bisection of
-    log r between r_hi 1e-4 and r_hi = 4 min(R_line, d_half / tan(theta/2)), R_line the
-    line-line radius of ``deviation`` and d_half half the shorter move; ok False (an exact
-    stop) when not even r_hi 1e-4 is valid."""
+    angle, sweep). r: the largest valid radius (``_blend_at_radius``): the first valid of
+    r_hi, r_hi / 10, ..., r_hi / 10^SCAN_DECADES, then ``bisections`` bisections of log r
+    between it and the invalid one above; r_hi = 4 min(R_line, d_half / tan(theta/2)), R_line
+    the line-line radius of ``deviation``, d_half half the shorter move, and below the radius
+    of an arc the blend lies inside. ok False (an exact stop) when none is valid."""
     out = np.zeros((corners.size, 8))
     for i in range(corners.size):
         j = corners[i]
         a, b, turn = table[j], table[j + 1], theta[j]
         half = 0.5 * abs(turn)
+        side = 1.0 if turn > 0.0 else -1.0
         r_line = deviation / (2.0 * math.sin(0.5 * half) ** 2)
         r_high = 4.0 * min(r_line, 0.5 * min(a[10], b[10]) / math.tan(half))
-        r_low = 1e-4 * r_high
-        found = _blend_at_radius(a, b, turn, r_low, deviation, samples)
+        for row in (a, b):
+            if row[0] == ARC and side * row[9] > 0.0:    # the blend inside this arc
+                r_high = min(r_high, row[7])
+        found = _blend_at_radius(a, b, turn, r_high, deviation, samples)
+        radius, upper = r_high, r_high
+        decade = 0
+        while not found[0] and decade < SCAN_DECADES:
+            upper, radius = radius, 0.1 * radius
+            found = _blend_at_radius(a, b, turn, radius, deviation, samples)
+            decade += 1
         if not found[0]:
             continue
-        radius = r_low
-        trial = _blend_at_radius(a, b, turn, r_high, deviation, samples)
-        if trial[0]:
-            found, radius = trial, r_high
-        else:
+        if radius < r_high:
+            low = radius
             for _ in range(bisections):
-                middle = math.sqrt(r_low * r_high)
+                middle = math.sqrt(low * upper)
                 trial = _blend_at_radius(a, b, turn, middle, deviation, samples)
                 if trial[0]:
-                    found, radius, r_low = trial, middle, middle
+                    found, radius, low = trial, middle, middle
                 else:
-                    r_high = middle
+                    upper = middle
         ok, trim_a, trim_b, qx, qy, phi_start, sweep = found
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = 1.0, trim_a, trim_b, qx
         out[i, 4], out[i, 5], out[i, 6], out[i, 7] = qy, radius, phi_start, sweep
