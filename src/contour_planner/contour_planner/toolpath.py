@@ -48,7 +48,7 @@ TOOLPATH_SUFFIXES = GCODE_SUFFIXES + DXF_SUFFIXES + SVG_SUFFIXES
 
 @dataclass(frozen=True)
 class FeedLimits:
-    """What the feed planner honours (planner parameters ``feed_*``; design.md §5.9).
+    """What the feed planner honours (planner parameters ``feed_*``; docs/feed_planning.md).
 
     ``velocity``, ``acceleration``, ``jerk``: per-axis limits (x, y) [m/s, m/s^2, m/s^3]
     of the reference. ``corner_tolerance`` [m]: how far the reference may leave the
