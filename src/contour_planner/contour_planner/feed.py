@@ -63,8 +63,11 @@ TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blen
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
-BISECTIONS = 12             # bisection steps of log r (within a decade), blends next to arcs
 SCAN_DECADES = 6            # decades below the first guess searched for a valid blend radius
+MAX_TRIALS = 24             # radii tried per corner next to an arc (at most)
+USAGE_AIM = 0.99            # the secant aims at this usage (deviation / share, trim / half)
+USAGE_ENOUGH = 0.97         # a valid blend of at least this usage ends the search
+RADIUS_TOLERANCE = 1e-3     # or a bracket of valid / invalid radius this narrow (relative)
 TANGENT_GAP = 1e-9          # largest tangent mismatch at the ends of a blend next to an arc
 
 LINE, ARC = 0, 1
@@ -243,36 +246,37 @@ def _offset(row, side, r):
 
 @njit(cache=True)
 def _blend_at_radius(a, b, theta, r, deviation, samples):
-    """The blend of radius r between moves a and b (corner turn theta), if it is valid:
-    returns (ok, trim of a, trim of b, Q_x, Q_y, start angle on the blend, sweep).
-    Valid: both feet within the half of their move next to the corner (trim in (0, L/2]),
-    both at distance r from Q, the blend's turn s sweep equal to the tangent's turn along
-    the path it replaces (turn over a's trim + theta + turn over b's trim: no loop, no wrong
-    side), its tangents at its ends those of the trimmed moves (to ``TANGENT_GAP``: rounding
-    on radii tiny next to the coordinates), and its distance to a and b at most
-    ``deviation`` (``_blend_deviation``)."""
+    """The blend of radius r between moves a and b (corner turn theta): returns (ok, trim
+    of a, trim of b, Q_x, Q_y, start angle on the blend, sweep, usage). ok: its geometry is
+    valid apart from the trims: both feet at distance r from Q, the blend's turn s sweep
+    equal to the tangent's turn along the path it replaces (turn over a's trim + theta +
+    turn over b's trim: no loop, no wrong side), its tangents at its ends those of the
+    trimmed moves (to ``TANGENT_GAP``: rounding on radii tiny next to the coordinates).
+    usage = max(trim_a / (L_a / 2), trim_b / (L_b / 2), D / deviation), D the deviation
+    bound (``_blend_deviation``, computed only when both trims are within half of their
+    moves): the blend is valid when ok and usage <= 1 (and the trims positive)."""
+    none = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
     side = 1.0 if theta > 0.0 else -1.0
     a_line, ax, ay, aux, auy, arho = _offset(a, side, r)
     b_line, bx, by, bux, buy, brho = _offset(b, side, r)
     if (not a_line and arho <= 0.0) or (not b_line and brho <= 0.0):
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return none
     if a_line and b_line:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0      # line-line: blend_corners' formula
+        return none                                      # line-line: blend_corners' formula
     if a_line:
         count, x1, y1, x2, y2 = _line_circle(ax, ay, aux, auy, bx, by, brho)
     elif b_line:
         count, x1, y1, x2, y2 = _line_circle(bx, by, bux, buy, ax, ay, arho)
     else:
         count, x1, y1, x2, y2 = _circle_circle(ax, ay, arho, bx, by, brho)
-    best = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    best_trim = math.inf
+    best = none
     for k in range(count):
         qx, qy = (x1, y1) if k == 0 else (x2, y2)
         fax, fay = _foot(a, side, r, qx, qy)
         fbx, fby = _foot(b, side, r, qx, qy)
         trim_a, turn_a = _trim(a, fax, fay, True)
         trim_b, turn_b = _trim(b, fbx, fby, False)
-        if not (0.0 < trim_a <= 0.5 * a[10] and 0.0 < trim_b <= 0.5 * b[10]):
+        if not (trim_a > 0.0 and trim_b > 0.0):
             continue
         slack = 1e-12 + 1e-12 * r
         if (abs(math.hypot(fax - qx, fay - qy) - r) > slack
@@ -286,23 +290,22 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
                 or _tangent_gap(b, trim_b, False, side, phi_start + side * sweep)
                 > TANGENT_GAP):
             continue
-        if trim_a + trim_b < best_trim:
-            best_trim = trim_a + trim_b
-            best = (True, trim_a, trim_b, qx, qy, phi_start, sweep)
-    ok, trim_a, trim_b, qx, qy, phi_start, sweep = best
-    if ok and _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples,
-                               deviation) > deviation:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    return best
+        usage = max(trim_a / (0.5 * a[10]), trim_b / (0.5 * b[10]))
+        if usage < best[7]:
+            best = (True, trim_a, trim_b, qx, qy, phi_start, sweep, usage)
+    ok, trim_a, trim_b, qx, qy, phi_start, sweep, usage = best
+    if not ok or usage > 1.0:
+        return best
+    spread = _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples)
+    return True, trim_a, trim_b, qx, qy, phi_start, sweep, max(usage, spread / deviation)
 
 
 @njit(cache=True)
-def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
+def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples):
     """An upper bound of the blend's largest distance to the moves a and b: at M =
     ``samples`` points X_k of the blend, f_k = min(dist(X_k, a), dist(X_k, b)); f is
     1-Lipschitz and a point of the blend between X_k and X_k+1 lies within arc lengths
-    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there.
-    Returns early once the bound exceeds ``limit``."""
+    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there."""
     h = r * abs(signed_sweep) / (samples - 1)
     worst, previous = 0.0, 0.0
     for k in range(samples):
@@ -311,51 +314,120 @@ def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
         f = min(_row_distance(a, x, y), _row_distance(b, x, y))
         if k > 0:
             worst = max(worst, 0.5 * (f + previous + h))
-            if worst > limit:
-                return worst
         previous = f
     return worst
 
 
 @njit(cache=True)
-def arc_corner_blends(table, corners, theta, deviation, samples, bisections):
+def _radius_touching_at(row, sigma, other, side):
+    """The radius r of the circle tangent to move ``row`` at its local arc length ``sigma``
+    on ``side`` and tangent to ``other``'s offset rule (``_offset``); inf if none > 0.
+
+    With the point F, the unit normal n (left of the tangent) there, the centre is
+    Q = F + s r n. ``other`` a line (P0, u, n_o): s n_o . (Q - P0) = r, so
+    r = s n_o . (F - P0) / (1 - n . n_o); an arc (C, R, dir): |Q - C| = R - sigma r,
+    sigma = s dir, so r = (R^2 - |F - C|^2) / (2 (s n . (F - C) + sigma R)) (the r^2 cancel)."""
+    if row[0] == LINE:
+        fx, fy = row[1] + sigma * row[3], row[2] + sigma * row[4]
+        nx, ny = -row[4], row[3]
+    else:
+        phi = row[8] + row[9] * sigma / row[7]
+        fx, fy = row[5] + row[7] * math.cos(phi), row[6] + row[7] * math.sin(phi)
+        nx, ny = -row[9] * math.cos(phi), -row[9] * math.sin(phi)
+    if other[0] == LINE:
+        onx, ony = -other[4], other[3]
+        denominator = 1.0 - (nx * onx + ny * ony)
+        numerator = side * (onx * (fx - other[1]) + ony * (fy - other[2]))
+    else:
+        wx, wy = fx - other[5], fy - other[6]
+        signed = side * other[9]
+        numerator = other[7] ** 2 - (wx * wx + wy * wy)
+        denominator = 2.0 * (side * (nx * wx + ny * wy) + signed * other[7])
+    if denominator == 0.0:
+        return math.inf
+    r = numerator / denominator
+    return r if r > 0.0 else math.inf
+
+
+@njit(cache=True)
+def _largest_blend(a, b, turn, deviation, samples):
+    """The blend of the largest radius r (to ``RADIUS_TOLERANCE``, or one of usage >=
+    ``USAGE_ENOUGH``) that is valid (``_blend_at_radius``: usage <= 1, i.e. its deviation
+    bound <= ``deviation`` and its trims within half of their moves); returns (r, its
+    blend), r = 0 if none is found.
+
+    Bracketing [low, up] (largest valid, smallest invalid radius found), the first trial
+    r_hi = 4 min(R_line, d_half / tan(theta/2)) (R_line the line-line radius of
+    ``deviation``, d_half half the shorter move), and below the radius of an arc the blend
+    lies inside and the radii of the circles tangent to both moves at the middle of either
+    (``_radius_touching_at``: beyond them a trim exceeds half of its move). A small blend's deviation and trims grow about in proportion to r
+    (R_line's r (1 - cos(theta/2)) and r tan(theta/2) when the moves' curvature is small
+    next to 1/r), so the next trial solves usage(r) = ``USAGE_AIM`` on the power law
+    usage ~ r^p through the last two trials of valid geometry (p = 1 after the first; p
+    kept in [0.5, 4]). It falls back
+    to r / 10 while no radius is valid (down to ``SCAN_DECADES`` decades below r_hi) and to
+    the bisection of log r when the secant leaves the bracket or the geometry is invalid.
+    At most ``MAX_TRIALS`` trials. Every radius returned passed the full check."""
+    half = 0.5 * abs(turn)
+    side = 1.0 if turn > 0.0 else -1.0
+    r_line = deviation / (2.0 * math.sin(0.5 * half) ** 2)
+    r_high = 4.0 * min(r_line, 0.5 * min(a[10], b[10]) / math.tan(half))
+    for row in (a, b):
+        if row[0] == ARC and side * row[9] > 0.0:    # the blend inside this arc
+            r_high = min(r_high, row[7])
+    # the radii whose foot is at the middle of a or of b (the trims' limit)
+    r_half = min(_radius_touching_at(a, 0.5 * a[10], b, side),
+                 _radius_touching_at(b, 0.5 * b[10], a, side))
+    r_high = min(r_high, r_half * (1.0 - 1e-9))
+    r_low_end = r_high * 10.0 ** -SCAN_DECADES
+    low, up = 0.0, math.inf
+    found = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
+    r_last, usage_last = 0.0, 0.0                 # the last trial of valid geometry
+    r = r_high
+    for _ in range(MAX_TRIALS):
+        trial = _blend_at_radius(a, b, turn, r, deviation, samples)
+        usage = trial[7]
+        if trial[0] and usage <= 1.0:
+            low, found = r, trial
+            if r >= r_high or usage >= USAGE_ENOUGH:
+                break
+        else:
+            up = r
+        if low > 0.0 and up <= low * (1.0 + RADIUS_TOLERANCE):
+            break
+        guess = math.nan
+        if trial[0] and usage > 0.0:                # usage(r) = USAGE_AIM on a power law
+            power = 1.0
+            if usage_last > 0.0 and usage != usage_last and r != r_last:
+                power = min(max(math.log(usage / usage_last) / math.log(r / r_last), 0.5),
+                            4.0)
+            guess = r * (USAGE_AIM / usage) ** (1.0 / power)
+            r_last, usage_last = r, usage
+        if not (low < guess < up and guess <= r_high):
+            if low == 0.0:
+                guess = 0.1 * min(up, r)
+                if guess < r_low_end * (1.0 - 1e-9):
+                    break
+            else:
+                guess = math.sqrt(low * up)
+        r = guess
+    return low, found
+
+
+@njit(cache=True)
+def arc_corner_blends(table, corners, theta, deviation, samples):
     """The blends of the corners ``corners`` (index j: between moves j and j+1, at least
     one an arc; turn theta[j]): per corner (ok, trim of j, trim of j+1, Q_x, Q_y, r, start
-    angle, sweep). r: the largest valid radius (``_blend_at_radius``): the first valid of
-    r_hi, r_hi / 10, ..., r_hi / 10^SCAN_DECADES, then ``bisections`` bisections of log r
-    between it and the invalid one above; r_hi = 4 min(R_line, d_half / tan(theta/2)), R_line
-    the line-line radius of ``deviation``, d_half half the shorter move, and below the radius
-    of an arc the blend lies inside. ok False (an exact stop) when none is valid."""
+    angle, sweep), r the largest valid radius (``_largest_blend``). ok False (an exact stop)
+    when none is valid."""
     out = np.zeros((corners.size, 8))
     for i in range(corners.size):
         j = corners[i]
-        a, b, turn = table[j], table[j + 1], theta[j]
-        half = 0.5 * abs(turn)
-        side = 1.0 if turn > 0.0 else -1.0
-        r_line = deviation / (2.0 * math.sin(0.5 * half) ** 2)
-        r_high = 4.0 * min(r_line, 0.5 * min(a[10], b[10]) / math.tan(half))
-        for row in (a, b):
-            if row[0] == ARC and side * row[9] > 0.0:    # the blend inside this arc
-                r_high = min(r_high, row[7])
-        found = _blend_at_radius(a, b, turn, r_high, deviation, samples)
-        radius, upper = r_high, r_high
-        decade = 0
-        while not found[0] and decade < SCAN_DECADES:
-            upper, radius = radius, 0.1 * radius
-            found = _blend_at_radius(a, b, turn, radius, deviation, samples)
-            decade += 1
-        if not found[0]:
+        radius, found = _largest_blend(table[j], table[j + 1], theta[j], deviation,
+                                       samples)
+        if radius <= 0.0:
             continue
-        if radius < r_high:
-            low = radius
-            for _ in range(bisections):
-                middle = math.sqrt(low * upper)
-                trial = _blend_at_radius(a, b, turn, middle, deviation, samples)
-                if trial[0]:
-                    found, radius, low = trial, middle, middle
-                else:
-                    upper = middle
-        ok, trim_a, trim_b, qx, qy, phi_start, sweep = found
+        ok, trim_a, trim_b, qx, qy, phi_start, sweep, _ = found
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = 1.0, trim_a, trim_b, qx
         out[i, 4], out[i, 5], out[i, 6], out[i, 7] = qy, radius, phi_start, sweep
     return out
@@ -400,7 +472,7 @@ def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
         np.abs(theta[line_corners])))
 
     # corners next to an arc: the tangent circle of the largest radius that fits
-    found = arc_corner_blends(moves, arc_corners, theta, deviation, BLEND_SAMPLES, BISECTIONS)
+    found = arc_corner_blends(moves, arc_corners, theta, deviation, BLEND_SAMPLES)
     ok = found[:, 0] > 0.5
     where = np.concatenate((line_corners, arc_corners[ok]))
     blends = np.concatenate((line_blends, found[ok, 1:]))
@@ -445,25 +517,36 @@ def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
     return Segments(table)
 
 
+@njit(cache=True)
+def _geometry_kernel(kind, x0, y0, ux, uy, cx, cy, radius, phi0, turn, index, sigma):
+    """``segment_geometry`` per point: a line's x0 + sigma u, u, 0; an arc's
+    c + R (cos phi, sin phi), turn (-sin phi, cos phi), -(cos phi, sin phi) / R at
+    phi = phi0 + turn sigma / R."""
+    n = index.size
+    point, tangent, curvature = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    for k in range(n):
+        j = index[k]
+        if kind[j] == LINE:
+            point[k, 0] = x0[j] + sigma[k] * ux[j]
+            point[k, 1] = y0[j] + sigma[k] * uy[j]
+            tangent[k, 0], tangent[k, 1] = ux[j], uy[j]
+            curvature[k, 0], curvature[k, 1] = 0.0, 0.0
+        else:
+            phi = phi0[j] + turn[j] * sigma[k] / radius[j]
+            c, s = math.cos(phi), math.sin(phi)
+            point[k, 0], point[k, 1] = cx[j] + radius[j] * c, cy[j] + radius[j] * s
+            tangent[k, 0], tangent[k, 1] = -turn[j] * s, turn[j] * c
+            curvature[k, 0], curvature[k, 1] = -c / radius[j], -s / radius[j]
+    return point, tangent, curvature
+
+
 def segment_geometry(seg: Segments, index: np.ndarray, sigma: np.ndarray):
     """Point, unit tangent and curvature vector kappa n of segments ``index`` at local arc
     lengths ``sigma`` (arrays (n, 2))."""
-    kind = seg.kind[index]
-    line = kind == LINE
-    point, tangent, curvature = (np.empty((index.size, 2)) for _ in range(3))
-    i = index[line]
-    unit = np.column_stack((seg.ux[i], seg.uy[i]))
-    point[line] = np.column_stack((seg.x0[i], seg.y0[i])) + sigma[line, None] * unit
-    tangent[line] = unit
-    curvature[line] = 0.0
-    i = index[~line]
-    radius, turn = seg.radius[i], seg.turn[i]
-    phi = seg.phi0[i] + turn * sigma[~line] / radius
-    radial = np.column_stack((np.cos(phi), np.sin(phi)))
-    point[~line] = np.column_stack((seg.cx[i], seg.cy[i])) + radius[:, None] * radial
-    tangent[~line] = turn[:, None] * np.column_stack((-radial[:, 1], radial[:, 0]))
-    curvature[~line] = -radial / radius[:, None]
-    return point, tangent, curvature
+    return _geometry_kernel(seg.kind, seg.x0, seg.y0, seg.ux, seg.uy, seg.cx, seg.cy,
+                            seg.radius, seg.phi0, seg.turn,
+                            np.ascontiguousarray(index, dtype=np.int64),
+                            np.ascontiguousarray(sigma, dtype=float))
 
 
 # ---------------------------------------------------------------- compiled passes
