@@ -360,13 +360,13 @@ def _largest_blend(a, b, turn, deviation, samples):
     r_hi = 4 min(R_line, d_half / tan(theta/2)) (R_line the line-line radius of
     ``deviation``, d_half half the shorter move), and below the radius of an arc the blend
     lies inside and the radii of the circles tangent to both moves at the middle of either
-    (``_radius_touching_at``: beyond them a trim exceeds half of its move). A small blend's deviation and trims grow about in proportion to r
-    (R_line's r (1 - cos(theta/2)) and r tan(theta/2) when the moves' curvature is small
-    next to 1/r), so the next trial solves usage(r) = ``USAGE_AIM`` on the power law
-    usage ~ r^p through the last two trials of valid geometry (p = 1 after the first; p
-    kept in [0.5, 4]). It falls back
-    to r / 10 while no radius is valid (down to ``SCAN_DECADES`` decades below r_hi) and to
-    the bisection of log r when the secant leaves the bracket or the geometry is invalid.
+    (``_radius_touching_at``: beyond them a trim exceeds half of its move). A small
+    blend's deviation grows about in proportion to r (R_line's r (1 - cos(theta/2)) when
+    the moves' curvature is small next to 1/r), so the next trial solves
+    usage(r) = ``USAGE_AIM`` on the power law usage ~ r^p through the last two trials of
+    valid geometry (p = 1 after the first; p kept in [0.5, 4]). It falls back to r / 10
+    while no radius is valid (down to ``SCAN_DECADES`` decades below r_hi) and to the
+    bisection of log r when the power law leaves the bracket or the geometry is invalid.
     At most ``MAX_TRIALS`` trials. Every radius returned passed the full check."""
     half = 0.5 * abs(turn)
     side = 1.0 if turn > 0.0 else -1.0
