@@ -6,8 +6,9 @@ import pytest
 
 from contour_planner.contours import Arc, Line, window
 from contour_planner.feed import (FILTER_SHARE, PLANNING_MARGIN, blend_corners,
-                                  filter_samples, moving_average, moving_average_direct,
-                                  plan_feed, reachable_speeds, reference_deviation,
+                                  filter_samples, kink_speed_caps, kink_velocity_step,
+                                  moving_average, moving_average_direct, plan_feed,
+                                  reachable_speeds, reference_deviation,
                                   reference_deviations, segment_geometry)
 from contour_planner.toolpath import FeedLimits, Move, ProgrammedPath, ToolpathError
 
@@ -349,3 +350,69 @@ def test_reachability_pass_agrees_with_toppra():
     a = tangent[:-1] * u[:, None] + curvature[:-1] * x[:-1, None]
     assert np.all(np.abs(a) <= accel * (1 + 1e-9))
     assert np.all(np.abs(tangent) * np.sqrt(x)[:, None] <= velocity * (1 + 1e-9))
+
+
+def chain(pieces, heading=0.3, feed=0.02):
+    """Moves from (0, 0): ``pieces`` (kind, length, radius, turn at the join after it),
+    kinds as ``incoming``."""
+    moves, start = [], (0.0, 0.0)
+    for kind, length, radius, turn in pieces:
+        move = outgoing(kind, heading, length, radius, start)
+        moves.append(Move(move, feed))
+        start = tuple(move.point(np.array([move.length]))[0])
+        heading += (kind * length / radius if kind else 0.0) + turn
+    return ProgrammedPath("chain", tuple(moves))
+
+
+def test_tiny_kinks_next_to_arcs_are_passed_without_stopping():
+    # line-arc and arc-arc joins of 1e-7 and 1e-6 rad; the blend search found no radius for
+    # the first, the fourth and the sixth (their offset circles nearly tangent) and stopped
+    pieces = [(0, 0.002, 0.0, 1e-7), (1, 0.0006, 0.0003, 1e-7), (1, 0.0006, 0.001, -1e-7),
+              (1, 0.002, 0.01, -1e-6), (-1, 0.0006, 0.0003, -1e-6), (1, 0.002, 0.08, -1e-7),
+              (-1, 0.0006, 0.0003, 0.0)]
+    path = chain(pieces)
+    segments = blend_corners(path, 0.45 * LIMITS.corner_tolerance)
+    assert list(segments.move) == list(range(len(pieces)))           # no blend,
+    assert not segments.stop_after[:-1].any()                         # no stop
+    np.testing.assert_allclose(segments.kink_after[:-1], [p[3] for p in pieces[:-1]],
+                               rtol=1e-6)
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, table = check_limits(toolpath, LIMITS)
+    assert reference_deviation(toolpath) <= LIMITS.corner_tolerance
+    inside = np.linalg.norm(table[:, 0:2] - path.start, axis=1) > 2e-3
+    inside &= np.linalg.norm(table[:, 0:2] - path.end, axis=1) > 2e-3
+    # no stop: near the speed the 0.3 mm arcs allow, sqrt(a_n,max R)
+    a_n = 24 * FILTER_SHARE * LIMITS.corner_tolerance / (filter_samples(LIMITS, TS) * TS) ** 2
+    assert np.min(speed[inside]) > 0.8 * math.sqrt(a_n * 0.0003)
+
+
+def test_kink_speed_caps_share_the_step_of_a_window():
+    rng = np.random.default_rng(5)
+    s = np.sort(rng.uniform(0.0, 1.0, 200))
+    theta = rng.uniform(-1e-4, 1e-4, 200) * (rng.uniform(size=200) < 0.8)
+    travel, step = 0.03, 5e-6
+    caps = kink_speed_caps(s, theta, travel, step)
+    assert np.all(caps > 0.0)
+    for low in np.linspace(-travel, 1.0, 500):                   # every window of span travel
+        inside = (s >= low) & (s <= low + travel) & (theta != 0.0)
+        assert np.sum(caps[inside] * np.abs(theta[inside])) <= step * (1 + 1e-12)
+    # a lone kink: v |theta| = Delta v_max exactly
+    np.testing.assert_allclose(kink_speed_caps(np.array([0.0, 1.0]), np.array([2e-5, 1e-4]),
+                                               0.1, step), [step / 2e-5, step / 1e-4])
+
+
+def test_kink_above_its_cap_slows_but_does_not_stop():
+    feed = 0.04
+    step = kink_velocity_step(LIMITS, TS, filter_samples(LIMITS, TS))
+    theta = 1e-4
+    # four kinks 0.2 mm apart, all within one window's travel (feed T_f = 0.8 mm): they
+    # share the step
+    cap = step / (4 * theta)
+    assert cap < 0.5 * feed
+    path = chain([(0, 0.02, 0.0, theta)] + [(0, 0.0002, 0.0, theta)] * 3 + [(0, 0.02, 0.0, 0.0)],
+                 feed=feed)
+    speed, table = check_limits(plan_feed(path, LIMITS, TS), LIMITS)
+    corner = np.array(path.moves[2].primitive.start)
+    near = np.linalg.norm(table[:, 0:2] - corner, axis=1) < 2e-4
+    assert near.any()
+    assert 0.5 * cap < np.min(speed[near]) < 0.5 * (cap + feed)

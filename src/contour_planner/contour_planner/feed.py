@@ -59,7 +59,8 @@ PLANNING_MARGIN = 0.985     # the time law plans to this share of V_i and A_i (g
 MAX_ANGLE_STEP = 0.005      # [rad] largest turn of the tangent over one grid interval
 NODES_PER_RAMP = 60         # grid intervals over the distance of a full-speed ramp
 MAX_NODES = 3_000_000       # grid size cap (the grid coarsens on longer paths)
-TANGENT_ANGLE = 1e-9        # [rad] a turn below this is a tangent join (no blend, no stop)
+KINK_ANGLE = 1e-4           # [rad] a turn up to this is a kink: passed, no blend (speed cap)
+KINK_SHARE = 0.005          # share of A_i, J_i and the tolerance reserved for the kinks
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
@@ -81,14 +82,16 @@ class Segments:
     ``kind`` LINE/ARC; ``x0, y0`` start point; ``ux, uy`` a line's unit direction; ``cx, cy,
     radius, phi0, turn`` an arc (turn = +1 counter-clockwise, -1 clockwise); ``length``;
     ``feed`` [m/s] (inf: a rapid, only the axis limits); ``stop_after``: exact stop at its
-    end; ``move`` the index of the programmed move (-1: a blend)."""
+    end; ``move`` the index of the programmed move (-1: a blend); ``kink_after`` the turn
+    [rad] of the kink at its end (|turn| <= KINK_ANGLE, passed without a blend; 0: none)."""
 
     COLUMNS = ("kind", "x0", "y0", "ux", "uy", "cx", "cy", "radius", "phi0", "turn", "length",
-               "feed", "stop", "move")
+               "feed", "stop", "move", "kink")
 
     def __init__(self, table: np.ndarray):
         (self.kind, self.x0, self.y0, self.ux, self.uy, self.cx, self.cy, self.radius,
-         self.phi0, self.turn, self.length, self.feed, stop, move) = np.asarray(table).T.copy()
+         self.phi0, self.turn, self.length, self.feed, stop, move,
+         self.kink_after) = np.asarray(table).T.copy()
         self.kind = self.kind.astype(np.int64)
         self.stop_after = stop > 0.5
         self.move = move.astype(np.int64)
@@ -109,7 +112,7 @@ def _move_table(path: ProgrammedPath) -> np.ndarray:
             length = math.hypot(x1 - x0, y1 - y0)
             if length >= MIN_LENGTH:
                 rows.append((LINE, x0, y0, (x1 - x0) / length, (y1 - y0) / length, 0.0, 0.0,
-                             0.0, 0.0, 0.0, length, feed, 0.0, index))
+                             0.0, 0.0, 0.0, length, feed, 0.0, index, 0.0))
         else:
             length = prim.radius * abs(prim.phi_end - prim.phi_start)
             if length >= MIN_LENGTH:
@@ -117,7 +120,7 @@ def _move_table(path: ProgrammedPath) -> np.ndarray:
                 rows.append((ARC, cx + prim.radius * math.cos(prim.phi_start),
                              cy + prim.radius * math.sin(prim.phi_start), 0.0, 0.0, cx, cy,
                              prim.radius, prim.phi_start, prim.direction, length, feed, 0.0,
-                             index))
+                             index, 0.0))
     if not rows:
         raise ToolpathError("the toolpath has no move of positive length", path.name)
     return np.array(rows, dtype=float)
@@ -443,13 +446,16 @@ def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
     moves (``arc_corner_blends``) of the largest radius whose distance to them is at most
     ``deviation`` and whose feet lie in the halves of the moves next to the corner; a
     trimmed arc stays an arc. Corners with no such blend, and reversals
-    (theta > REVERSAL_ANGLE), are exact stops."""
+    (theta > REVERSAL_ANGLE), are exact stops. Joins of |theta| <= KINK_ANGLE (tangent
+    joins, kinks) get neither: ``kink_after`` keeps their turn (``plan_feed`` caps the speed
+    there, ``kink_speed_caps``)."""
     moves = _move_table(path)
     count = moves.shape[0]
     t_end, t_start = _tangents(moves[:-1], True), _tangents(moves[1:], False)
     theta = np.arctan2(t_end[:, 0] * t_start[:, 1] - t_end[:, 1] * t_start[:, 0],
                        np.sum(t_end * t_start, axis=1))
-    corner = np.abs(theta) > TANGENT_ANGLE
+    kink = np.abs(theta) <= KINK_ANGLE
+    corner = ~kink
     turnable = corner & (np.abs(theta) <= REVERSAL_ANGLE)
     lines = (moves[:-1, 0] == LINE) & (moves[1:, 0] == LINE)
     line_corners = np.flatnonzero(turnable & lines)
@@ -479,6 +485,7 @@ def blend_corners(path: ProgrammedPath, deviation: float) -> Segments:
     order = np.argsort(where, kind="stable")
     where, blends = where[order], blends[order]
     moves[:-1, 12] = corner
+    moves[:-1, 14] = np.where(kink, theta, 0.0)
     moves[where, 12] = 0.0                           # exact stops after the others
 
     # trim the moves: the start moves forward (a line along u, an arc by its angle), the
@@ -737,6 +744,36 @@ def make_grid(segments: Segments, limits: FeedLimits):
     return index, sigma, segments.s_start[index] + sigma
 
 
+def kink_velocity_step(limits: FeedLimits, sample_time: float, window: int) -> float:
+    """Delta v_max [m/s]: the largest velocity step the kinks within one window may make
+    together. Passed at speed v, a kink of turn theta steps the velocity by
+    |Delta v| = 2 v sin(|theta|/2) <= v |theta|; the raw acceleration carries it as an
+    impulse Delta v / Ts on one sample, which the moving average (T_f = N Ts) spreads to
+    Delta v / T_f on N samples: within KINK_SHARE A_i if Delta v <= KINK_SHARE A_i T_f, and
+    its jerk Delta v / (T_f Ts) within KINK_SHARE J_i if Delta v <= KINK_SHARE J_i T_f Ts;
+    the filter cuts the kink by at most T_f Delta v / 4 (the window's points past the
+    kink, at most v T_f along the new direction, averaged), within KINK_SHARE of the corner
+    tolerance if Delta v <= 4 KINK_SHARE tolerance / T_f."""
+    filter_time = window * sample_time
+    return KINK_SHARE * min(min(limits.acceleration) * filter_time,
+                            min(limits.jerk) * filter_time * sample_time,
+                            4.0 * limits.corner_tolerance / filter_time)
+
+
+def kink_speed_caps(s_kink: np.ndarray, theta: np.ndarray, travel: float,
+                    velocity_step: float) -> np.ndarray:
+    """Per kink (at path positions ``s_kink``, sorted, of turns ``theta``), the speed cap
+    v_j = Delta v_max / Theta_j, Theta_j the total |theta| of the kinks within ``travel``
+    (one window's path) of s_j (inf if 0). Sound for every window W (path span <= travel):
+    each kink j in W has Theta_j >= Theta_W, so sum_W v_j |theta_j| <= Delta v_max."""
+    total = np.concatenate(([0.0], np.cumsum(np.abs(theta))))
+    low = np.searchsorted(s_kink, s_kink - travel, side="left")
+    high = np.searchsorted(s_kink, s_kink + travel, side="right")
+    spread = total[high] - total[low]
+    with np.errstate(divide="ignore"):
+        return np.where(spread > 0.0, velocity_step / spread, math.inf)
+
+
 def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.001) -> Toolpath:
     """The planned toolpath of ``path`` under ``limits`` at ``sample_time`` (module docstring)."""
     if not (math.isfinite(sample_time) and sample_time > 0.0):
@@ -771,6 +808,14 @@ def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.0
             x_max = np.minimum(x_max, normal_limit / kappa)
     # exact stops: both grid points of the stop's join, and the last point
     last_of_segment = np.cumsum(np.bincount(node_segment, minlength=len(segments))) - 1
+    # kinks: the speed cap at both grid points of the join (kink_speed_caps)
+    kinks = np.flatnonzero(segments.kink_after[:-1] != 0.0)
+    kink_node = last_of_segment[kinks]
+    caps = kink_speed_caps(s[kink_node], segments.kink_after[kinks],
+                           top_path_speed(segments, limits) * filter_time,
+                           kink_velocity_step(limits, sample_time, window))
+    x_max[kink_node] = np.minimum(x_max[kink_node], caps ** 2)
+    x_max[kink_node + 1] = np.minimum(x_max[kink_node + 1], caps ** 2)
     stops = last_of_segment[segments.stop_after]
     x_max[stops] = 0.0
     x_max[np.minimum(stops + 1, s.size - 1)] = 0.0
@@ -795,6 +840,11 @@ def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.0
     raw[body, 0:2] = point
     raw[body, 2:4] = tangent_k * speed[:, None]
     raw[body, 4:6] = tangent_k * accel[:, None] + curvature_k * (speed ** 2)[:, None]
+    # a kink's velocity step as an impulse on the first sample past it
+    step = (np.sqrt(x[kink_node + 1])[:, None] * tangent[kink_node + 1]
+            - np.sqrt(x[kink_node])[:, None] * tangent[kink_node])
+    past = np.searchsorted(interval, kink_node + 1, side="left")
+    np.add.at(raw, (1 + past, slice(4, 6)), step / sample_time)
     raw[1 + path_s.size - 1:] = (*path.end, 0.0, 0.0, 0.0, 0.0)   # at rest on the end
     table = moving_average(raw, window) if filtered else raw[1:]
     table[0] = (*path.start, 0.0, 0.0, 0.0, 0.0)
