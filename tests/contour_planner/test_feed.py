@@ -1,16 +1,18 @@
 """Feed planning (contour_planner.feed): limits, tolerance, corners, stops, ends, optimality."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from contour_planner.contours import Arc, Line, window
-from contour_planner.feed import (FILTER_SHARE, PLANNING_MARGIN, blend_corners,
+from contour_planner.feed import (FILTER_SHARE, PLANNING_MARGIN, REVERSAL_ANGLE, blend_corners,
                                   filter_samples, kink_speed_caps, kink_velocity_step,
                                   moving_average, moving_average_direct, plan_feed,
                                   reachable_speeds, reference_deviation,
                                   reference_deviations, segment_geometry)
 from contour_planner.toolpath import FeedLimits, Move, ProgrammedPath, ToolpathError
+from contour_planner.toolpath_files import read_path
 
 TS = 0.001
 LIMITS = FeedLimits()            # V 0.05, A 0.5, J 50 per axis, tolerance 10 um
@@ -416,3 +418,33 @@ def test_kink_above_its_cap_slows_but_does_not_stop():
     near = np.linalg.norm(table[:, 0:2] - corner, axis=1) < 2e-4
     assert near.any()
     assert 0.5 * cap < np.min(speed[near]) < 0.5 * (cap + feed)
+
+
+PARTS = Path(__file__).resolve().parents[2] / "config" / "toolpaths"
+
+
+def join_turns(path):
+    """The turn [rad] at each join of ``path``'s moves (end tangent to start tangent)."""
+    ends = [m.primitive.tangent(np.array([m.primitive.length]))[0] for m in path.moves[:-1]]
+    starts = [m.primitive.tangent(np.array([0.0]))[0] for m in path.moves[1:]]
+    return np.array([math.atan2(a[0] * b[1] - a[1] * b[0], a @ b) for a, b in zip(ends, starts)])
+
+
+@pytest.mark.parametrize("name", ["tight_corners.nc", "pocket_spiral.nc", "gear.dxf",
+                                  "text.svg"])
+def test_sample_part_never_stops_between_its_ends_except_at_reversals(name):
+    path = read_path(PARTS / name)
+    turns = join_turns(path)
+    segments = blend_corners(path, 0.45 * LIMITS.corner_tolerance)
+    stops = np.flatnonzero(segments.stop_after[:-1])
+    reversals = np.abs(turns) > REVERSAL_ANGLE
+    assert len(stops) == np.sum(reversals)
+    toolpath = plan_feed(path, LIMITS, TS)
+    speed, table = check_limits(toolpath, LIMITS)               # limits, tolerance (exact)
+    assert reference_deviation(toolpath) <= LIMITS.corner_tolerance
+    rest_points = [path.start, path.end] + [np.asarray(path.moves[j].primitive.end)
+                                            for j in np.flatnonzero(reversals)]
+    away = np.ones(len(table), dtype=bool)
+    for point in rest_points:
+        away &= np.linalg.norm(table[:, 0:2] - point, axis=1) > 5e-4
+    assert np.min(speed[away]) > 1e-4                         # no stop anywhere else
