@@ -11,12 +11,17 @@ rest on the path's start and end. Four steps:
    R = delta_b / (1 - cos(theta/2)), d limited to half of each line (R = d / tan(theta/2) then).
    At a corner next to an arc (line-arc, arc-line, arc-arc), the blend is the circle tangent
    to both moves: its centre on both offsets by r towards the inside of the turn (a line's
-   parallel, an arc's concentric circle of radius R -+ r), r the largest (bisection of
-   log r) whose distance to the two moves is <= delta_b and whose tangent points lie in the
-   halves of the moves next to the corner; a trimmed arc stays an arc. A blend takes the
-   lower feed of its neighbours. Where the path reverses (theta = 180 deg) or no such
-   blend exists, the reference stops exactly on the corner and dwells there (N + 1 samples)
-   so that the jerk filter, too, reaches the corner at rest.
+   parallel, an arc's concentric circle of radius R -+ r), r the largest (a bracketed
+   power-law secant on r) whose distance to the two moves is <= delta_b and whose tangent
+   points lie in the halves of the moves next to the corner; a trimmed arc stays an arc. A
+   blend takes the lower feed of its neighbours. Where the path reverses (theta = 180 deg)
+   or no such blend exists, the reference stops exactly on the corner and dwells there
+   (N + 1 samples) so that the jerk filter, too, reaches the corner at rest. Joins of
+   |theta| <= KINK_ANGLE (tangent joins and kinks, e.g. of the readers' arc fits) are
+   passed as they are, at a speed capped so that the kinks of one filter window step the
+   velocity by at most Delta v_max (``kink_velocity_step``, ``kink_speed_caps``): the
+   step, carried as an impulse in the raw acceleration, stays within KINK_SHARE of A_i,
+   J_i and the tolerance after the filter.
 2. **Time-optimal speed along the path** (``reachable_speeds``). On an arc-length grid
    s_0..s_N, the state x = s'^2 and the control u = s'' (constant on each interval:
    x_{k+1} = x_k + 2 u_k (s_{k+1} - s_k)). At each grid point, with the unit tangent t and the
@@ -40,7 +45,8 @@ rest on the path's start and end. Four steps:
    differently and leave a straight line.
 
 Where it approximates: the constraints of step 2 hold at the grid points; inside an interval
-on an arc the tangent turns by <= MAX_ANGLE_STEP, which ``PLANNING_MARGIN`` covers. The
+on an arc the tangent turns by <= MAX_ANGLE_STEP, which ``PLANNING_MARGIN`` covers (with
+the kinks' KINK_SHARE). The
 filter's deviation is the second-moment estimate (exact on a circle at constant speed).
 """
 from __future__ import annotations
