@@ -70,10 +70,11 @@ KINK_SHARE = 0.005          # share of A_i, J_i and the tolerance reserved for t
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
+COARSE_SAMPLES = 9          # points of the first look at it (rejects the far too large)
 SCAN_DECADES = 6            # decades below the first guess searched for a valid blend radius
 MAX_TRIALS = 24             # radii tried per corner next to an arc (at most)
-USAGE_AIM = 0.99            # the secant aims at this usage (deviation / share, trim / half)
-USAGE_ENOUGH = 0.97         # a valid blend of at least this usage ends the search
+USAGE_AIM = 0.97            # the secant aims at this usage (deviation / share, trim / half)
+USAGE_ENOUGH = 0.94         # a valid blend of at least this usage ends the search
 RADIUS_TOLERANCE = 1e-3     # or a bracket of valid / invalid radius this narrow (relative)
 TANGENT_GAP = 1e-9          # largest tangent mismatch at the ends of a blend next to an arc
 
@@ -263,7 +264,8 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
     trimmed moves (to ``TANGENT_GAP``: rounding on radii tiny next to the coordinates).
     usage = max(trim_a / (L_a / 2), trim_b / (L_b / 2), D / deviation), D the deviation
     bound (``_blend_deviation``, computed only when both trims are within half of their
-    moves): the blend is valid when ok and usage <= 1 (and the trims positive)."""
+    moves; where D > deviation, perhaps only a lower bound of it): the blend is valid when
+    ok and usage <= 1 (and the trims positive)."""
     none = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.inf)
     side = 1.0 if theta > 0.0 else -1.0
     a_line, ax, ay, aux, auy, arho = _offset(a, side, r)
@@ -305,16 +307,25 @@ def _blend_at_radius(a, b, theta, r, deviation, samples):
     ok, trim_a, trim_b, qx, qy, phi_start, sweep, usage = best
     if not ok or usage > 1.0:
         return best
-    spread = _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples)
+    spread = _blend_deviation(a, b, qx, qy, r, phi_start, side * sweep, samples, deviation)
     return True, trim_a, trim_b, qx, qy, phi_start, sweep, max(usage, spread / deviation)
 
 
 @njit(cache=True)
-def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples):
+def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
     """An upper bound of the blend's largest distance to the moves a and b: at M =
     ``samples`` points X_k of the blend, f_k = min(dist(X_k, a), dist(X_k, b)); f is
     1-Lipschitz and a point of the blend between X_k and X_k+1 lies within arc lengths
-    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there."""
+    e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there.
+    First the largest f at ``COARSE_SAMPLES`` points: if it exceeds ``limit`` the blend
+    does (that f, a lower bound of its distance, is returned: an estimate for the search)."""
+    peak = 0.0
+    for k in range(COARSE_SAMPLES):
+        phi = phi_start + signed_sweep * k / (COARSE_SAMPLES - 1)
+        x, y = qx + r * math.cos(phi), qy + r * math.sin(phi)
+        peak = max(peak, min(_row_distance(a, x, y), _row_distance(b, x, y)))
+    if peak > limit:
+        return peak
     h = r * abs(signed_sweep) / (samples - 1)
     worst, previous = 0.0, 0.0
     for k in range(samples):
@@ -586,6 +597,27 @@ def dilated_feed(s, node_segment, s_start, length, feed, radius):
 
 
 @njit(cache=True)
+def speed_bounds(feed, tangent, curvature, vx, vy, ax, ay, normal_limit):
+    """Step 2's bound x_max of x = s'^2 per grid point: the least of F^2, (V_i / |t_i|)^2,
+    (A_x |t_y| + A_y |t_x|) / kappa (some u has |t_i u + kappa n_i x| <= A_i for both
+    axes) and a_n,max / kappa (``normal_limit``: the filter's deviation)."""
+    n = feed.size
+    out = np.empty(n)
+    for k in range(n):
+        tx, ty = abs(tangent[k, 0]), abs(tangent[k, 1])
+        kappa = math.hypot(curvature[k, 0], curvature[k, 1])
+        bound = feed[k] * feed[k]
+        if tx > 0.0:
+            bound = min(bound, (vx / tx) ** 2)
+        if ty > 0.0:
+            bound = min(bound, (vy / ty) ** 2)
+        if kappa > 0.0:
+            bound = min(bound, (ax * ty + ay * tx) / kappa, normal_limit / kappa)
+        out[k] = bound
+    return out
+
+
+@njit(cache=True)
 def reachable_speeds(ds, x_max, tx, ty, kx, ky, ax, ay):
     """TOPP-RA on the grid (step 2): x_k = s'^2 at the grid points and u_k = s'' on each
     interval, for |t_i u + kappa n_i x| <= A_i and x <= x_max at every point, from rest to rest.
@@ -792,7 +824,6 @@ def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.0
     # the grid and its geometry
     node_segment, sigma, s = make_grid(segments, limits)
     _, tangent, curvature = segment_geometry(segments, node_segment, sigma)
-    kappa = np.hypot(curvature[:, 0], curvature[:, 1])
 
     # velocity limits x_max (step 2), the feed dilated by one window's travel (step 4)
     v_lim = PLANNING_MARGIN * np.asarray(limits.velocity)
@@ -801,17 +832,10 @@ def plan_feed(path: ProgrammedPath, limits: FeedLimits, sample_time: float = 0.0
     travel = top_path_speed(segments, limits) * filter_time if filtered else 0.0
     feed = dilated_feed(s, node_segment, segments.s_start, segments.length, segments.feed,
                         travel)
-    with np.errstate(divide="ignore"):
-        x_max = np.minimum.reduce([
-            feed ** 2,
-            (v_lim[0] / np.abs(tangent[:, 0])) ** 2,
-            (v_lim[1] / np.abs(tangent[:, 1])) ** 2,
-            # exists u with |t_i u + kappa n_i x| <= A_i for both axes
-            (a_lim[0] * np.abs(tangent[:, 1]) + a_lim[1] * np.abs(tangent[:, 0])) / kappa,
-        ])
-        if filtered:
-            normal_limit = 24.0 * FILTER_SHARE * limits.corner_tolerance / filter_time ** 2
-            x_max = np.minimum(x_max, normal_limit / kappa)
+    normal_limit = (24.0 * FILTER_SHARE * limits.corner_tolerance / filter_time ** 2
+                    if filtered else math.inf)
+    x_max = speed_bounds(feed, tangent, curvature, v_lim[0], v_lim[1], a_lim[0], a_lim[1],
+                         normal_limit)
     # exact stops: both grid points of the stop's join, and the last point
     last_of_segment = np.cumsum(np.bincount(node_segment, minlength=len(segments))) - 1
     # kinks: the speed cap at both grid points of the join (kink_speed_caps)
