@@ -70,7 +70,8 @@ KINK_SHARE = 0.005          # share of A_i, J_i and the tolerance reserved for t
 REVERSAL_ANGLE = math.pi - 1e-6   # [rad] a turn above this is an exact stop (path reverses)
 MIN_LENGTH = 1e-12          # [m] moves shorter than this are dropped
 BLEND_SAMPLES = 64          # points of a blend next to an arc where its deviation is bounded
-COARSE_SAMPLES = 9          # points of the first look at it (rejects the far too large)
+COARSE_SAMPLES = 9          # points of the first look at it (rejects the far too large,
+COARSE_ENOUGH = 0.9         # accepts those whose bound from them is below this share)
 SCAN_DECADES = 6            # decades below the first guess searched for a valid blend radius
 MAX_TRIALS = 24             # radii tried per corner next to an arc (at most)
 USAGE_AIM = 0.97            # the secant aims at this usage (deviation / share, trim / half)
@@ -317,15 +318,24 @@ def _blend_deviation(a, b, qx, qy, r, phi_start, signed_sweep, samples, limit):
     ``samples`` points X_k of the blend, f_k = min(dist(X_k, a), dist(X_k, b)); f is
     1-Lipschitz and a point of the blend between X_k and X_k+1 lies within arc lengths
     e and h - e of them (h = r |sweep| / (M - 1)), so f <= (f_k + f_k+1 + h) / 2 there.
-    First the largest f at ``COARSE_SAMPLES`` points: if it exceeds ``limit`` the blend
-    does (that f, a lower bound of its distance, is returned: an estimate for the search)."""
-    peak = 0.0
+    First at ``COARSE_SAMPLES`` points: if the largest f exceeds ``limit`` the blend does
+    (that f, a lower bound of its distance, is returned: an estimate for the search); if
+    their bound (the same with h of those points) is <= COARSE_ENOUGH ``limit``, that
+    bound is returned (the blend is well within: a trim limits it)."""
+    peak, coarse, previous = 0.0, 0.0, 0.0
+    h = r * abs(signed_sweep) / (COARSE_SAMPLES - 1)
     for k in range(COARSE_SAMPLES):
         phi = phi_start + signed_sweep * k / (COARSE_SAMPLES - 1)
         x, y = qx + r * math.cos(phi), qy + r * math.sin(phi)
-        peak = max(peak, min(_row_distance(a, x, y), _row_distance(b, x, y)))
+        f = min(_row_distance(a, x, y), _row_distance(b, x, y))
+        peak = max(peak, f)
+        if k > 0:
+            coarse = max(coarse, 0.5 * (f + previous + h))
+        previous = f
     if peak > limit:
         return peak
+    if coarse <= COARSE_ENOUGH * limit:
+        return coarse
     h = r * abs(signed_sweep) / (samples - 1)
     worst, previous = 0.0, 0.0
     for k in range(samples):
