@@ -13,8 +13,9 @@ fourth move an arc tangent to the line before it, every 50th corner 90 deg; its 
 tangent joins, so it does not exercise the blends next to arcs. Both alternate the feed
 between 20 and 30 mm/s every 100 moves. Times ``plan_feed`` with the default
 ``FeedLimits`` at Ts = 1 ms: the first call (compiles the kernels or loads numba's cache)
-apart, then the median of ``--repeats`` calls. Prints the time, the cycle time of the plan,
-its sample count, its exact stops between the ends and its reference deviation.
+apart, then the median of ``--repeats`` calls (wall and process CPU time). Prints the
+times, the cycle time of the plan, its sample count, its exact stops between the ends and
+its reference deviation.
 """
 from __future__ import annotations
 
@@ -120,22 +121,25 @@ def main() -> None:
     start = time.perf_counter()
     toolpath = plan_feed(path, limits, sample_time)
     first = time.perf_counter() - start
-    times = []
+    times, cpu_times = [], []
     for _ in range(args.repeats):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         toolpath = plan_feed(path, limits, sample_time)
         times.append(time.perf_counter() - start)
-    median = statistics.median(times)
+        cpu_times.append(time.process_time() - cpu_start)
+    median, cpu_median = statistics.median(times), statistics.median(cpu_times)
     deviation = reference_deviation(toolpath)
     result = {"path": args.path, "segments": len(path.moves), "path_length_m": path.length,
               "blends": blends, "exact_stops": stops,
               "plan_time_s": median, "plan_times_s": times, "first_call_s": first,
+              "plan_cpu_time_s": cpu_median,
               "cycle_time_s": toolpath.duration, "samples": int(toolpath.table.shape[0]),
               "reference_deviation_m": deviation, "corner_tolerance_m": limits.corner_tolerance,
               "python": platform.python_version(), "machine": platform.machine()}
     print(f"feed planning, {args.path}: {result['segments']} segments, {path.length:.3f} m "
           f"of path, {blends} blends, {stops} exact stops between the ends")
-    print(f"  plan_feed: median {median:.3f} s of {args.repeats} (first call {first:.2f} s)")
+    print(f"  plan_feed: median {median:.3f} s of {args.repeats} (first call {first:.2f} s), "
+          f"CPU time {cpu_median:.3f} s (the process's: less of the other load)")
     print(f"  cycle time {toolpath.duration:.3f} s, {result['samples']} samples at 1 ms")
     print(f"  reference deviation {deviation * 1e6:.2f} um "
           f"(corner tolerance {limits.corner_tolerance * 1e6:.1f} um)")
