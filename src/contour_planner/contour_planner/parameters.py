@@ -1,11 +1,45 @@
-"""Parameters of the planner node (``/planner`` in ``config/*.yaml``)."""
+"""Parameters of the planner node (``/planner`` in ``config/*.yaml``).
+
+The planner streams either a contour of Table 1 (``contour``, its sizes, ``duration``,
+``ramp_time``, ``offset_x/y``) or, when ``toolpath`` names a file, a toolpath: the
+programmed path of that G-code, DXF or SVG file (``toolpath.read_path``, in the file's own
+coordinates: the offsets shift contours only) planned under the feed limits ``feed_*``,
+``corner_tolerance`` and ``default_feed`` (``toolpath.FeedLimits``, ``feed.plan_feed``).
+``planner_path`` gives whichever of the two the values describe.
+"""
 from __future__ import annotations
+
+import hashlib
+from pathlib import Path
 
 from contour_planner.approach import ApproachLimits, Travel
 from contour_planner.contours import CONTOUR_NAMES, SIZE_PARAMETERS, Contour, make_contour
+from contour_planner.toolpath import (FeedLimits, Toolpath, ToolpathError, load_toolpath,
+                                      primitive_bounds)
 
 PLANNER_PARAMETERS = {
-    "contour": dict(default="star", choices=CONTOUR_NAMES, description="contour of Table 1"),
+    "contour": dict(default="star", choices=CONTOUR_NAMES,
+                    description="contour of Table 1 (when toolpath is '')"),
+    # a toolpath instead of a contour (contour_planner.toolpath): the file and its feed limits
+    "toolpath": dict(default="",
+                     description="G-code (.nc .ngc .gcode .tap .cnc), DXF or SVG file to stream "
+                                 "instead of the contour; '' streams the contour"),
+    **{f"feed_{quantity}_{axis}": dict(default=default, range=limits,
+                                       description=f"{quantity} limit of axis {axis} of a "
+                                                   f"toolpath's reference [{unit}]")
+       for quantity, default, limits, unit in (("velocity", 0.03, (1e-6, 1.0), "m/s"),
+                                               ("acceleration", 0.5, (1e-6, 100.0), "m/s^2"),
+                                               ("jerk", 50.0, (1e-6, 1e6), "m/s^3"))
+       for axis in "xy"},
+    "corner_tolerance": dict(default=1e-5, range=(1e-9, 1e-2),
+                             description="how far a toolpath's reference may leave the "
+                                         "programmed path to round a corner [m]"),
+    "default_feed": dict(default=0.02, range=(1e-6, 1.0),
+                         description="feed of a toolpath move whose file programs none (DXF, "
+                                     "SVG, G-code before its first F) [m/s]"),
+    "chord_tolerance": dict(default=1e-6, range=(1e-9, 1e-3),
+                            description="how far the lines and arcs of a toolpath may leave "
+                                        "the file's splines and Beziers [m]"),
     "sample_time": dict(default=0.001, range=(1e-5, 0.1), description="setpoint period Ts [s]"),
     "duration": dict(default=10.0, range=(1e-3, 1e5),
                      description="duration T of the contour; the end point is held after it [s]"),
@@ -62,3 +96,77 @@ def planner_travel(values: dict) -> Travel:
     """The travel the approach must stay in, from validated planner parameters."""
     return Travel((values["x.travel_min"], values["y.travel_min"]),
                   (values["x.travel_max"], values["y.travel_max"]))
+
+
+def planner_feed_limits(values: dict) -> FeedLimits:
+    """The toolpath's feed limits (``FeedLimits``) from validated planner parameters."""
+    return FeedLimits(velocity=(values["feed_velocity_x"], values["feed_velocity_y"]),
+                      acceleration=(values["feed_acceleration_x"], values["feed_acceleration_y"]),
+                      jerk=(values["feed_jerk_x"], values["feed_jerk_y"]),
+                      corner_tolerance=values["corner_tolerance"],
+                      default_feed=values["default_feed"])
+
+
+def file_digest(file: str | Path) -> str:
+    """SHA-256 of a file's bytes (hex): what a run folder records of its toolpath."""
+    try:
+        return hashlib.sha256(Path(file).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise ToolpathError(f"cannot read the toolpath file {file}: "
+                            f"{exc.strerror or exc}") from exc
+
+
+def planner_toolpath(values: dict, file: str | Path | None = None) -> Toolpath:
+    """The toolpath of ``file`` (default: the ``toolpath`` parameter) planned under the feed
+    limits, sample time and chord tolerance of validated planner parameters.
+
+    Plans are kept by the file's name and content (SHA-256) and the limits: the same file
+    (or a copy of it under the same name, as in a run folder) is planned once per process.
+    Raises ``ToolpathError`` for a missing, unreadable or unplannable file."""
+    file = Path(file if file is not None else values["toolpath"])
+    if not str(file) or str(file) == ".":
+        raise ToolpathError("no toolpath file given")
+    if not file.is_file():
+        raise ToolpathError(f"no such toolpath file: {file}")
+    key = (file.name, file_digest(file), planner_feed_limits(values), values["sample_time"],
+           values["chord_tolerance"])
+    if key not in _PLANNED:
+        if len(_PLANNED) >= PLANNED_KEPT:
+            _PLANNED.pop(next(iter(_PLANNED)))          # the oldest plan
+        _PLANNED[key] = load_toolpath(file, key[2], sample_time=key[3], chord_tolerance=key[4])
+    return _PLANNED[key]
+
+
+# toolpaths planned in this process, by (file name, SHA-256, limits, Ts, chord tolerance)
+_PLANNED: dict[tuple, Toolpath] = {}
+PLANNED_KEPT = 32
+
+
+def planner_path(values: dict) -> Contour | Toolpath:
+    """What validated planner parameters stream: the toolpath when ``toolpath`` names a
+    file, else the contour."""
+    return planner_toolpath(values) if values["toolpath"] else planner_contour(values)
+
+
+def path_bounds(path) -> tuple[float, float, float, float]:
+    """(xmin, ymin, xmax, ymax) [m] of a contour or toolpath: of its lines and arcs, and
+    of a toolpath's planned reference (its corners are rounded inside the path, but the
+    travel is checked on what is streamed)."""
+    boxes = [primitive_bounds(p) for p in path.primitives]
+    table = getattr(path, "table", None)
+    if table is not None and len(table):
+        boxes.append((float(table[:, 0].min()), float(table[:, 1].min()),
+                      float(table[:, 0].max()), float(table[:, 1].max())))
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes),
+            max(b[2] for b in boxes), max(b[3] for b in boxes))
+
+
+def travel_problem(path, travel: Travel) -> str | None:
+    """Why ``path`` (a contour or a toolpath) does not fit in ``travel`` (one line), or None."""
+    xmin, ymin, xmax, ymax = path_bounds(path)
+    for i, (axis, low, high) in enumerate((("x", xmin, xmax), ("y", ymin, ymax))):
+        if low < travel.low[i] or high > travel.high[i]:
+            return (f"{path.name} spans {axis} = {low * 1e3:.3f} .. {high * 1e3:.3f} mm, "
+                    f"outside the travel of axis {axis} ({travel.low[i] * 1e3:g} .. "
+                    f"{travel.high[i] * 1e3:g} mm)")
+    return None

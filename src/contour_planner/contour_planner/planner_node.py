@@ -21,6 +21,13 @@ Queued contours follow it as before.
 The node works on CDR bytes (``stage_contract.cdr``): a raw state subscription (only the
 first state is decoded whole) and setpoints published as bytes.
 
+With ``toolpath`` set it streams that file's toolpath (``parameters.planner_path``:
+read and feed-planned when the node starts) exactly as it streams a contour: the approach
+first, then its setpoints, named by the toolpath (the file's stem). A toolpath that cannot
+be read or planned, or whose path or planned reference leaves the travel anywhere, is
+refused when the node starts (``ApproachError``, as an approach's refusals), before
+anything moves.
+
 A contour start outside the travel (``travel_min``, ``travel_max``) is refused when the
 node starts; a measured position from which no approach can be made (outside the travel,
 no such joints) is logged and nothing is streamed: nothing moves.
@@ -36,7 +43,9 @@ from contour_planner.approach import (ApproachError, approach_needed, measured_x
                                       plan_approach)
 from contour_planner.contours import APPROACH_CONTOUR, ContourError, one_size
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
-                                        planner_contour, planner_travel)
+                                        planner_contour, planner_path, planner_travel,
+                                        travel_problem)
+from contour_planner.toolpath import ToolpathError
 from stage_contract import cdr, topics
 from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, spin_node
 from stage_contract.schema import check_value
@@ -76,10 +85,15 @@ class PlannerNode(Node):
         self.values = declare_schema(self, PLANNER_PARAMETERS)
         self.sample_time = self.values["sample_time"]
         self.sample_ns = topics.seconds_to_ns(self.sample_time)
-        self.contour = planner_contour(self.values)
         self.travel = planner_travel(self.values)
         self.limits = planner_approach_limits(self.values)
-        problem = self.travel.problem(self.contour.start, f"the {self.contour.name}'s start")
+        try:                               # a contour, or the toolpath of a file
+            self.contour = planner_path(self.values)
+            problem = self.travel.problem(self.contour.start, f"the {self.contour.name}'s start")
+            if not problem and self.values["toolpath"]:
+                problem = travel_problem(self.contour, self.travel)
+        except ToolpathError as exc:
+            problem = f"toolpath {self.values['toolpath']}: {exc}"
         if problem:                        # refused before anything moves
             name = self.get_fully_qualified_name()
             self.destroy_node()
@@ -97,8 +111,9 @@ class PlannerNode(Node):
                                  raw=True)
         self.create_service(StartContour, topics.START_CONTOUR_SERVICE, self.on_start_contour)
         self.create_service(Trigger, RESTART_SERVICE, self.on_restart)
-        self.get_logger().info(f"planner: {self.contour.name}, {self.contour.duration} s, "
-                               f"window {self.values['window']} ticks")
+        kind = f"toolpath {self.values['toolpath']}" if self.values["toolpath"] else "contour"
+        self.get_logger().info(f"planner: {kind} {self.contour.name}, "
+                               f"{self.contour.duration} s, window {self.values['window']} ticks")
 
     def on_start_contour(self, request, response):
         name = request.contour

@@ -46,6 +46,18 @@
     window_corner_radius: 0.01
     offset_x: 0.0                   # shift of the whole contour [m]
     offset_y: 0.0
+    # a toolpath instead of the contour (docs/cli.md, "Toolpaths"): '' streams the contour;
+    # else a G-code, DXF or SVG file, in the stage's frame [m], planned under these limits
+    toolpath: ""
+    feed_velocity_x: 0.03           # per axis [m/s]: 1.5 x the reference contours' ~20 mm/s
+    feed_velocity_y: 0.03
+    feed_acceleration_x: 0.5        # per axis [m/s^2]: with 0.03 m/s, (M a + B v + F_L + F_S)/Kt ~ 5 A of 10 A
+    feed_acceleration_y: 0.5
+    feed_jerk_x: 50.0               # per axis [m/s^3]: 10 ms to full acceleration
+    feed_jerk_y: 50.0
+    corner_tolerance: 1.0e-5        # the reference may cut a corner by 10 um instead of stopping
+    default_feed: 0.02              # [m/s]: a move whose file programs no feed (DXF, SVG)
+    chord_tolerance: 1.0e-6         # splines and Beziers as lines and arcs within 1 um
 
 /x/controller:
   ros__parameters:

@@ -16,6 +16,7 @@ the travel of both axes (``x.travel_min`` .. ``x.travel_max`` and the same for y
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass, field
@@ -28,8 +29,10 @@ import yaml
 from afsmc_controller.controller import ControllerParams
 from afsmc_controller.parameters import (CONTROLLER_NODE_PARAMETERS, CONTROLLER_PARAMETERS,
                                          controller_params)
-from contour_planner.contours import Arc, Contour
-from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
+from contour_planner.contours import CONTOUR_NAMES, Contour
+from contour_planner.parameters import (PLANNER_PARAMETERS, path_bounds, planner_contour,
+                                        planner_toolpath)
+from contour_planner.toolpath import Toolpath, ToolpathError
 from stage_contract.schema import check_value
 from xy_stage_analysis.batch import ClosedLoop
 from xy_stage_analysis.files import write_text_atomic
@@ -236,6 +239,8 @@ class Preset:
     name: str
     path: Path
     nodes: dict = field(repr=False)   # node name -> {parameter: value}
+    # toolpaths it carries beside the contours of Table 1, by name (``with_toolpaths``)
+    toolpaths: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def sample_time(self) -> float:
@@ -266,52 +271,98 @@ class Preset:
                           self.controller("x", law), self.controller("y", law),
                           self.sample_time, self.substeps)
 
-    def contour(self, name: str | None = None, within_travel: bool = True) -> Contour:
+    def contour(self, name: str | None = None, within_travel: bool = True) -> Contour | Toolpath:
         """The contour ``name`` (default: the planner's) with the preset's sizes; by
         default refused (``PresetError``) if it leaves the travel of an axis, where the
         stage would fault. ``within_travel=False`` builds it anyway (to analyse a
-        recording)."""
-        if name is not None:
-            problem = check_value(name, PLANNER_PARAMETERS["contour"])
-            if problem:
-                raise PresetError(f"contour {problem}")
-        contour = planner_contour(self.nodes["/planner"], name)
+        recording).
+
+        A toolpath takes the place of a contour: ``name`` may be the name of a toolpath
+        the preset carries (``with_toolpaths``) or of the planner's ``toolpath`` file (its
+        stem), and without ``name`` a preset whose planner sets ``toolpath`` gives that
+        toolpath (``contour_planner.parameters.planner_toolpath``)."""
+        planner = self.nodes["/planner"]
+        file = planner.get("toolpath", "")
+        if name is not None and name in self.toolpaths:
+            path = self.toolpaths[name]
+        elif file and (name is None or name == toolpath_name(file)):
+            path = self.toolpaths.get(toolpath_name(file)) or self._load_toolpath(file)
+        else:
+            if name is not None:
+                problem = check_value(name, PLANNER_PARAMETERS["contour"])
+                if problem:
+                    raise PresetError(f"contour {problem}")
+            path = planner_contour(planner, name)
         if within_travel:
-            problem = travel_problem(contour, self.nodes["/stage"])
+            problem = travel_problem(path, self.nodes["/stage"])
             if problem:
                 raise PresetError(f"{self.path}: {problem}")
-        return contour
+        return path
+
+    def _load_toolpath(self, file: str | Path) -> Toolpath:
+        try:
+            return planner_toolpath(self.nodes["/planner"], file)
+        except ToolpathError as exc:
+            raise PresetError(f"toolpath {file}: {exc}") from exc
+
+    def with_toolpaths(self, *files: str | Path, planner: bool = False) -> "Preset":
+        """This preset carrying the toolpaths of ``files``, each read and feed-planned
+        under the preset's ``/planner`` feed limits and checked against the travel
+        (``PresetError`` names the file). With ``planner`` (one file), the planner's
+        ``toolpath`` parameter is set to it too: what a graph run streams. A toolpath must
+        not share its name (the file's stem) with a contour or another toolpath."""
+        if planner and len(files) != 1:
+            raise PresetError("the planner streams one toolpath")
+        toolpaths = dict(self.toolpaths)
+        for file in files:
+            name = toolpath_name(file)
+            if name in CONTOUR_NAMES or name in toolpaths:
+                raise PresetError(f"toolpath {file}: its name {name!r} is taken (by "
+                                  f"{'a contour' if name in CONTOUR_NAMES else 'another toolpath'}"
+                                  "); the name is the file's stem: rename the file")
+            toolpaths[name] = self._load_toolpath(file)
+            problem = travel_problem(toolpaths[name], self.nodes["/stage"])
+            if problem:
+                raise PresetError(f"toolpath {file}: {problem}")
+        nodes = self.nodes
+        if planner:
+            nodes = {node: dict(values) for node, values in self.nodes.items()}
+            nodes["/planner"]["toolpath"] = str(files[0])
+        return dataclasses.replace(self, nodes=nodes, toolpaths=toolpaths)
+
+    def carrying(self, *toolpaths: Toolpath) -> "Preset":
+        """This preset carrying ``toolpaths`` that are already planned (e.g. made in code),
+        by their names, for ``contour(name)`` and the batch engine."""
+        return dataclasses.replace(self, toolpaths={**self.toolpaths,
+                                                    **{t.name: t for t in toolpaths}})
 
 
-def contour_bounds(contour: Contour) -> tuple[tuple[float, float], tuple[float, float]]:
+def toolpath_name(file: str | Path) -> str:
+    """The name of a toolpath file's toolpath (and of its run): the file's stem."""
+    return Path(file).stem
+
+
+def contour_bounds(contour) -> tuple[tuple[float, float], tuple[float, float]]:
     """((x_min, x_max), (y_min, y_max)) of the path: line ends, arc ends and the extreme
-    points of each arc (its angles at multiples of 90 degrees within its sweep)."""
-    points = []
-    for primitive in contour.primitives:
-        if isinstance(primitive, Arc):
-            low, high = sorted((primitive.phi_start, primitive.phi_end))
-            angles = [primitive.phi_start, primitive.phi_end] + [
-                k * math.pi / 2 for k in range(math.ceil(low / (math.pi / 2)),
-                                               math.floor(high / (math.pi / 2)) + 1)]
-            cx, cy = primitive.centre
-            points += [(cx + primitive.radius * math.cos(a), cy + primitive.radius * math.sin(a))
-                       for a in angles]
-        else:
-            points += [tuple(primitive.start), tuple(primitive.end)]
-    xs, ys = [p[0] for p in points], [p[1] for p in points]
-    return (min(xs), max(xs)), (min(ys), max(ys))
+    points of each arc (its angles at multiples of 90 degrees within its sweep), and of
+    a toolpath's planned reference (``contour_planner.parameters.path_bounds``)."""
+    xmin, ymin, xmax, ymax = path_bounds(contour)
+    return (xmin, xmax), (ymin, ymax)
 
 
-def travel_problem(contour: Contour, stage: dict) -> str | None:
-    """Why ``contour`` cannot run on the stage of these /stage parameters (it leaves the
-    travel of an axis), or None."""
+def travel_problem(contour, stage: dict) -> str | None:
+    """Why ``contour`` (or a toolpath) cannot run on the stage of these /stage parameters
+    (it leaves the travel of an axis), or None."""
     for axis, (low, high) in zip("xy", contour_bounds(contour)):
         t_min, t_max = stage[f"{axis}.travel_min"], stage[f"{axis}.travel_max"]
         if low < t_min or high > t_max:
-            return (f"contour {contour.name} spans {axis} = {low * 1e3:.3f} .. {high * 1e3:.3f} "
+            kind = "contour" if isinstance(contour, Contour) else "toolpath"
+            return (f"{kind} {contour.name} spans {axis} = {low * 1e3:.3f} .. {high * 1e3:.3f} "
                     f"mm, outside the travel of axis {axis} ({axis}.travel_min "
                     f"{t_min * 1e3:g} mm .. {axis}.travel_max {t_max * 1e3:g} mm): the stage "
-                    "would fault; change the contour's size or offset, or the travel")
+                    "would fault; change the "
+                    + ("contour's size or offset" if kind == "contour" else "toolpath")
+                    + ", or the travel")
     return None
 
 
