@@ -337,6 +337,19 @@ class Preset:
                                                     **{t.name: t for t in toolpaths}})
 
 
+TOOLPATH_FOLDER = "toolpath"       # where a run folder keeps the copy of its toolpath file
+
+
+def run_folder_toolpath(folder: str | Path, file: str) -> str:
+    """The toolpath file of a run folder's planner (``file``, as its params.yaml names
+    it): the folder's own copy (``<folder>/toolpath/<name>``) where the folder is now, so
+    a moved or copied run folder still finds it; else ``file`` as it is ('' stays '')."""
+    if not file:
+        return file
+    copied = Path(folder) / TOOLPATH_FOLDER / Path(file).name
+    return str(copied) if copied.is_file() else file
+
+
 def toolpath_name(file: str | Path) -> str:
     """The name of a toolpath file's toolpath (and of its run): the file's stem."""
     return Path(file).stem

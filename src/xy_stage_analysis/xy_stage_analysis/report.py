@@ -13,6 +13,10 @@ Writes into DIR (default ``reports/<time>``):
                      magnified (``error_magnification``: the largest error drawn at 4-10 %
                      of the path's size), the tracking error, and the current command in
                      full and zoomed in on 100 ms where the chattering shows
+    <toolpath>_path.png   a toolpath's runs (``plot_path``): the programmed path with the
+                     measured one (its contour error magnified), the feed along it (path
+                     speed of the reference and of the stage, with the programmed feed of
+                     each move) and the contour error, the distance to the programmed path
 
 Every number comes from ``batch.trace_metrics`` on the run's trace (``runs``), the same
 function the batch engine uses, so a report of a lockstep run equals the batch table.
@@ -29,14 +33,14 @@ import numpy as np
 from tqdm import tqdm
 
 from afsmc_controller.controller import CONTROLLER_NAMES, LAW, LAWS
-from contour_planner.contours import CONTOUR_NAMES
+from contour_planner.contours import CONTOUR_NAMES, Contour
 from xy_stage_analysis.bag import BagError
 from xy_stage_analysis.batch import run_batch
 from xy_stage_analysis.files import write_text_atomic
 from xy_stage_analysis.metrics import METRIC, REPORT_METRICS
 from xy_stage_analysis.outputs import (REPORTS_FOLDER, check_new_folder, dated_folder, staged_folder,
                                        writing)
-from xy_stage_analysis.presets import NODE_SCHEMAS, load_preset
+from xy_stage_analysis.presets import NODE_SCHEMAS, load_preset, toolpath_name
 from xy_stage_analysis.runs import Run, load_run, run_of_case
 from xy_stage_sim.plant import AxisPlant
 
@@ -322,11 +326,7 @@ def error_magnification(runs: list[Run]) -> float:
     size = float(np.max(np.ptp(ref, axis=0)))
     worst = max(float(np.nanmax(np.hypot(r.column("ref_x") - r.column("x"),
                                          r.column("ref_y") - r.column("y")))) for r in runs)
-    if worst <= 0.0 or size <= 0.0:
-        return 1.0
-    wanted = ERROR_SHARE * size / worst
-    decade = 10.0 ** np.floor(np.log10(wanted))
-    return float(max(1.0, max(m * decade for m in (1, 2, 5) if m * decade <= wanted)))
+    return magnification_of(size, worst)
 
 
 def line_colours(runs: list[Run]) -> list[str]:
@@ -393,6 +393,114 @@ def plot_contour(runs: list[Run], labels: list[str], path: Path) -> None:
     plt.close(fig)
 
 
+def programmed_feed(path, reference: np.ndarray) -> np.ndarray:
+    """The programmed feed [m/s] at each reference point (rows of x, y): that of the move
+    the reference is on, found by its arc length along the reference against the moves'
+    lengths (the feed planner rounds corners inside ``corner_tolerance``, so the two agree
+    to within it). NaN on a rapid (it runs at the axis limits, not at a feed).
+
+    ``path`` is a contour or a toolpath; its ``path`` is the ``ProgrammedPath``."""
+    programmed = path.path
+    moves = programmed.moves
+    ends = np.cumsum([m.primitive.length for m in moves])
+    steps = np.linalg.norm(np.diff(reference, axis=0), axis=1)
+    travelled = np.concatenate(([0.0], np.cumsum(np.nan_to_num(steps))))
+    index = np.minimum(np.searchsorted(ends, travelled, side="right"), len(moves) - 1)
+    feeds = np.array([np.nan if m.rapid else m.feed for m in moves])
+    return feeds[index]
+
+
+def path_speed(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """|(x, y)'| [m/s] by the backward difference of the samples (the first: 0)."""
+    speed = np.hypot(np.diff(x), np.diff(y)) / np.diff(t)
+    return np.concatenate(([0.0], speed))
+
+
+def drawn_path(path, points_per_metre: float = 2e5) -> list[tuple[np.ndarray, bool]]:
+    """The programmed path as polylines [m] to draw, one per move: (points (n, 2), rapid)."""
+    lines = []
+    for move in path.path.moves:
+        primitive = move.primitive
+        count = max(2, int(primitive.length * points_per_metre) + 1) \
+            if hasattr(primitive, "radius") else 2
+        lines.append((primitive.point(np.linspace(0.0, primitive.length, count)), move.rapid))
+    return lines
+
+
+def plot_path(runs: list[Run], labels: list[str], path: Path) -> None:
+    """The figure of a toolpath's runs: the programmed path and the measured one, the feed
+    along it and the contour error (the distance to the programmed path, as the metrics
+    measure it)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from xy_stage_analysis.rerun_sink import closest_points     # imports rerun: only here
+
+    programmed = runs[0].path
+    fig, (ax_xy, ax_feed, ax_err) = plt.subplots(1, 3, figsize=(16, 5.2),
+                                                 constrained_layout=True)
+    for points, rapid in drawn_path(programmed):
+        ax_xy.plot(points[:, 0] * 1e3, points[:, 1] * 1e3, color="0.6" if rapid else "k",
+                   ls=":" if rapid else "-", lw=1)
+    ax_xy.plot([], [], "k-", lw=1, label="programmed path")
+    if any(m.rapid for m in programmed.path.moves):
+        ax_xy.plot([], [], color="0.6", ls=":", lw=1, label="rapid")
+    errors = []
+    for run in runs:
+        actual = np.column_stack([run.column("x"), run.column("y")])
+        errors.append(programmed.distance(actual))
+    xmin, ymin, xmax, ymax = programmed.path.bounds()
+    size, worst = max(xmax - xmin, ymax - ymin), max(float(np.nanmax(e)) for e in errors)
+    magnify = magnification_of(size, worst)
+    first = runs[0]
+    t0 = first.column("t")
+    reference = np.column_stack([first.column("ref_x"), first.column("ref_y")])
+    ax_feed.step(t0, programmed_feed(programmed, reference) * 1e3, where="post", color="k",
+                 ls="--", lw=1, label="programmed feed")
+    ax_feed.plot(t0, path_speed(t0, reference[:, 0], reference[:, 1]) * 1e3, color="0.5",
+                 lw=1.5, label="reference")
+    for run, label, colour, error in zip(runs, labels, line_colours(runs), errors):
+        t = run.column("t")
+        actual = np.column_stack([run.column("x"), run.column("y")])
+        nearest = closest_points(programmed, actual,
+                                 np.column_stack([run.column("ref_x"), run.column("ref_y")]))
+        drawn = nearest + magnify * (actual - nearest)
+        ax_xy.plot(drawn[:, 0] * 1e3, drawn[:, 1] * 1e3, color=colour, lw=0.8, label=label)
+        ax_feed.plot(t, path_speed(t, actual[:, 0], actual[:, 1]) * 1e3, color=colour, lw=0.6,
+                     alpha=0.8, label=label)
+        ax_err.plot(t[1:], error[1:] * 1e6, color=colour, lw=0.8,
+                    label=f"{label}: mean {np.mean(error[1:]) * 1e6:.2f} µm")
+    ax_xy.set(title=f"programmed and measured path, contour error ×{magnify:g}",
+              xlabel="x [mm]", ylabel="y [mm]")
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_feed.set(title="feed along the path", xlabel="t [s]", ylabel="path speed [mm/s]")
+    ax_err.set(title="contour error: distance to the programmed path", xlabel="t [s]",
+               ylabel="[µm]")
+    for ax in (ax_xy, ax_feed, ax_err):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"toolpath {first.contour}: {programmed.path.length * 1e3:.1f} mm, "
+                 f"{len(programmed.path.moves)} moves, {programmed.duration:g} s")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def magnification_of(size: float, worst: float) -> float:
+    """``error_magnification``'s round factor for a path of ``size`` and a largest error
+    ``worst`` [m]: the largest 1, 2 or 5 x 10^k (at least 1) drawing it at no more than
+    ``ERROR_SHARE`` of the size."""
+    if not (worst > 0.0 and size > 0.0):
+        return 1.0
+    wanted = ERROR_SHARE * size / worst
+    decade = 10.0 ** np.floor(np.log10(wanted))
+    return float(max(1.0, max(m * decade for m in (1, 2, 5) if m * decade <= wanted)))
+
+
+def is_toolpath_run(run: Run) -> bool:
+    """A run of a toolpath (not of a Table 1 contour) whose toolpath is known."""
+    return run.path is not None and not isinstance(run.path, Contour)
+
+
 def write_report(runs: list[Run], out: Path, title: str, progress: bool = False) -> Path:
     """The report folder for ``runs``; returns the path of report.md.
 
@@ -416,6 +524,11 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
             mine = [(r, k) for r, k in zip(runs, column_keys(runs)) if r.contour == contour]
             plot_contour([r for r, _ in mine], [k for _, k in mine], path)
             figures.append(path.name)
+            toolpath_runs = [(r, k) for r, k in mine if is_toolpath_run(r)]
+            if toolpath_runs:
+                extra = work / f"{contour}_path.png"
+                plot_path([r for r, _ in toolpath_runs], [k for _, k in toolpath_runs], extra)
+                figures.append(extra.name)
         lines = [f"# {title}", "",
                  f"{len(runs)} run(s); written {datetime.datetime.now():%Y-%m-%d %H:%M} by "
                  "`xystage report`. ATE and TESD are Eq. 41–42 over the samples k = 1..n; TV "
@@ -432,15 +545,23 @@ def write_report(runs: list[Run], out: Path, title: str, progress: bool = False)
                   f"largest round factor (1, 2 or 5 × 10^k, at least 1) that draws the largest "
                   f"error at no more than {ERROR_SHARE * 100:g} % of the path's size, so it "
                   "shows at 4–10 % of it.", ""]
-        for contour, figure in zip(contours, figures):
-            lines += [f"### {contour}", "", f"![{contour}]({figure})", ""]
+        for contour in contours:
+            lines += [f"### {contour}", "", f"![{contour}]({contour}.png)", ""]
+            if f"{contour}_path.png" in figures:
+                lines += [f"The toolpath {contour}: its programmed path and the measured one "
+                          "(the contour error magnified), the feed along it and the contour "
+                          "error, the distance to the programmed path (lines and arcs).", "",
+                          f"![{contour}: path, feed and contour error]({contour}_path.png)", ""]
         write_text_atomic(work / "report.md", "\n".join(lines))
     return out / "report.md"
 
 
-def batch_runs(preset_name: str, contours, controllers, progress: bool = True) -> list[Run]:
-    """Every contour x controller of a preset on the batch engine, with a progress bar."""
-    preset = load_preset(preset_name)
+def batch_runs(preset_name: str, contours, controllers, progress: bool = True,
+               toolpaths=()) -> list[Run]:
+    """Every contour x controller of a preset on the batch engine, with a progress bar;
+    ``toolpaths`` (files) run after the contours, named by their stems."""
+    preset = load_preset(preset_name).with_toolpaths(*toolpaths)
+    contours = tuple(contours) + tuple(toolpath_name(f) for f in toolpaths)
     with tqdm(total=len(contours) * len(controllers), desc=f"batch {preset.name}", unit="case",
               disable=not progress, file=sys.stderr) as bar:
         results, _ = run_batch(preset, contours, controllers,
@@ -453,9 +574,11 @@ def ignored_option_notes(args) -> list[str]:
     ``--controllers`` select the cases of ``--batch`` only, and ``--batch PRESET`` names
     its own preset, so ``--preset`` does nothing there."""
     notes = []
-    if not args.batch and (args.contours is not None or args.controllers is not None):
-        notes.append("--contours/--controllers select the cases of --batch; they have no "
-                     "effect on run folders and bags (each holds one contour and controller)")
+    if not args.batch and (args.contours is not None or args.controllers is not None
+                           or getattr(args, "toolpath", None)):
+        notes.append("--contours/--controllers/--toolpath select the cases of --batch; they "
+                     "have no effect on run folders and bags (each holds one contour or "
+                     "toolpath and one controller)")
     if args.batch and args.preset is not None:
         notes.append(f"--preset {args.preset} has no effect with --batch, which runs the "
                      f"preset it names ({args.batch})")
@@ -490,8 +613,11 @@ def cmd_report(args) -> int:
         with writing(out, keep=(BagError, ValueError)):   # a full disk: WriteFailed
             check_new_folder(out, "--out", empty_ok=True)   # before any run is read or simulated
             if args.batch:
-                runs = batch_runs(args.batch, args.contours or CONTOUR_NAMES,
-                                  args.controllers or CONTROLLER_NAMES, progress)
+                toolpaths = getattr(args, "toolpath", None) or ()
+                contours = args.contours if args.contours is not None else (
+                    () if toolpaths else CONTOUR_NAMES)
+                runs = batch_runs(args.batch, contours, args.controllers or CONTROLLER_NAMES,
+                                  progress, toolpaths)
                 title = f"Batch report: preset {runs[0].preset.name}"
             else:
                 fallback = None if args.preset is None else load_preset(args.preset)

@@ -48,11 +48,12 @@ from rosbags.rosbag2 import Reader
 from afsmc_controller.controller import LAW
 from afsmc_controller.parameters import CONTROLLER_PARAMETERS
 from contour_planner.contours import APPROACH_CONTOUR, Arc
-from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour
+from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour, planner_toolpath
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, typestore
 from xy_stage_analysis.files import write_bytes_atomic
 from xy_stage_analysis.metrics import METRIC
+from xy_stage_analysis.presets import run_folder_toolpath, toolpath_name
 from xy_stage_analysis.runs import CONTOUR_MATCH_TOLERANCE, joint_indices
 
 TIMELINE = "time"              # s since the contour's start (the first setpoint)
@@ -478,7 +479,9 @@ class RerunSink:
         """The live sink of a graph run (``graph.RunOptions``): its contour, Ts, joints,
         controller and mode decide what is drawn."""
         preset = opts.preset
-        contour = preset.contour(opts.contour)
+        toolpath = getattr(opts, "toolpath", None)
+        contour = (preset.with_toolpaths(toolpath).contour(toolpath_name(toolpath))
+                   if toolpath is not None else preset.contour(opts.contour))
         path = reference_path(contour, preset.sample_time)
         layout = Layout(box_mm=xy_box(path * 1e3), adaptation=opts.controller == "afsmc",
                         timing=opts.mode == "realtime",
@@ -693,6 +696,8 @@ def run_parameters(bag_path: Path) -> RunParameters:
         return RunParameters()
     planner = {k: v["default"] for k, v in PLANNER_PARAMETERS.items()}
     planner.update(node.get("/planner", {}))
+    # a toolpath run: the run folder's own copy of its file, wherever the folder is now
+    planner["toolpath"] = run_folder_toolpath(Path(bag_path).parent, planner["toolpath"])
     stage = node.get("/stage", {})
     unit = node.get("/x/controller", {}).get("length_unit",
                                              CONTROLLER_PARAMETERS["length_unit"]["default"])
@@ -703,12 +708,17 @@ def run_parameters(bag_path: Path) -> RunParameters:
 
 
 def recorded_contour(params: RunParameters, name: str, rows: Rows):
-    """The planner's contour ``name`` (from the run's parameters) if it is the path the
-    setpoints followed (as ``runs.recorded_contour_matches`` checks a preset's), else None."""
+    """The planner's contour ``name`` (from the run's parameters), or its toolpath if
+    ``name`` is the toolpath's, if it is the path the setpoints followed (as
+    ``runs.recorded_contour_matches`` checks a preset's), else None."""
     if params.planner is None or not name:
         return None
     try:
-        contour = planner_contour(params.planner, name)
+        toolpath = params.planner.get("toolpath", "")
+        if toolpath and name == toolpath_name(toolpath):
+            contour = planner_toolpath(params.planner)
+        else:
+            contour = planner_contour(params.planner, name)
     except Exception:
         return None
     expected = contour.sample(rows.t)[:, :2]

@@ -23,7 +23,7 @@ from contour_planner.contours import APPROACH_CONTOUR
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, deserializer
 from xy_stage_analysis.batch import COLUMN, CaseResult, column, columns, empty_trace, trace_metrics
-from xy_stage_analysis.presets import Preset, PresetError, load_preset
+from xy_stage_analysis.presets import Preset, PresetError, load_preset, run_folder_toolpath
 
 CONTOUR_MATCH_TOLERANCE = 1e-9     # [m]: the preset's contour is the recorded one
 
@@ -41,6 +41,7 @@ class Run:
     trace: np.ndarray       # (n+1, len(COLUMNS)); NaN where the source has no signal
     metrics: dict
     note: str = ""          # what the reader had to assume or recover
+    path: object = None     # the contour or toolpath it followed (None: not known)
 
     def column(self, name: str) -> np.ndarray:
         return column(self.trace, name)
@@ -234,13 +235,20 @@ def recorded_contour_matches(preset: Preset, name: str, bag_trace: BagTrace) -> 
     return bool(np.max(np.abs(expected - recorded)) <= CONTOUR_MATCH_TOLERANCE)
 
 
-def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
-    """The metrics of a recorded trace; the contour error only if the preset's contour is
-    the one recorded (else a note says why it is missing)."""
-    contour, note = None, ""
+def recorded_path(bag_trace: BagTrace, preset: Preset):
+    """The preset's contour or toolpath that the recorded setpoints followed (by their
+    name, and checked sample by sample: ``recorded_contour_matches``), else None."""
     if bag_trace.contour and recorded_contour_matches(preset, bag_trace.contour, bag_trace):
-        contour = preset.contour(bag_trace.contour, within_travel=False)
-    else:
+        return preset.contour(bag_trace.contour, within_travel=False)
+    return None
+
+
+def bag_run_metrics(bag_trace: BagTrace, preset: Preset) -> tuple[dict, str]:
+    """The metrics of a recorded trace; the contour error only if the preset's contour
+    (or toolpath: the distance to its programmed path) is the one recorded (else a note
+    says why it is missing)."""
+    contour, note = recorded_path(bag_trace, preset), ""
+    if contour is None:
         note = (f"contour error left out: the {preset.name} preset's "
                 f"{bag_trace.contour or 'unnamed'} contour is not the path in the bag")
     metrics = trace_metrics(bag_trace.trace, bag_trace.sample_time, contour)
@@ -265,7 +273,14 @@ def run_folder_preset(folder: Path, summary: dict,
     params = folder / "params.yaml"
     if params.is_file():
         try:
-            return dataclasses.replace(load_preset(params), name=name), ""
+            preset = load_preset(params)
+            toolpath = preset.nodes["/planner"]["toolpath"]
+            if toolpath:                # the run folder's own copy of the file it streamed
+                nodes = dict(preset.nodes)
+                nodes["/planner"] = {**nodes["/planner"],
+                                     "toolpath": run_folder_toolpath(folder, toolpath)}
+                preset = dataclasses.replace(preset, nodes=nodes)
+            return dataclasses.replace(preset, name=name), ""
         except PresetError as exc:
             first = str(exc).split(" (known:")[0]
             problem = (f"params.yaml is not a simulated stage's ({first}): a drive-bridge run?")
@@ -332,10 +347,12 @@ def load_run(path: str | Path, preset: str | Path | Preset | None = None) -> Run
     contour = summary.get("contour") or bag_trace.contour or "unknown"
     controller = summary.get("controller") or bag_trace.controller or "unknown"
     return Run(f"{contour} / {controller} ({kind})", str(path), kind, run_preset, contour,
-               controller, bag_trace.trace, metrics, "; ".join(n for n in notes if n))
+               controller, bag_trace.trace, metrics, "; ".join(n for n in notes if n),
+               recorded_path(bag_trace, run_preset))
 
 
 def run_of_case(case: CaseResult, preset: Preset) -> Run:
     """A batch case as a Run."""
     return Run(f"{case.contour} / {case.controller} (batch)", "batch", "batch", preset,
-               case.contour, case.controller, case.trace, case.metrics)
+               case.contour, case.controller, case.trace, case.metrics,
+               path=preset.contour(case.contour, within_travel=False))

@@ -92,8 +92,10 @@ class SweepSpec:
     disturbance_frequency: Range = (0.5, 5.0)   # its frequency [Hz]
     cross_coupling: Range = (-0.05, 0.05)       # per axis, fraction of the other Kt i_q*
     encoder_resolutions: tuple[float, ...] = (0.0, 1e-7, 1e-6, 5e-6)   # choices [m]
-    contours: tuple[str, ...] = CONTOUR_NAMES   # scenario i runs contours[i % len]
+    contours: tuple[str, ...] = CONTOUR_NAMES   # scenario i runs paths[i % len]
     controllers: tuple[str, ...] = CONTROLLER_NAMES
+    toolpaths: tuple[str, ...] = ()             # names of toolpaths the preset carries
+    #   (``Preset.with_toolpaths``): run after the contours, paths = contours + toolpaths
 
     def __post_init__(self):
         if isinstance(self.scenarios, bool) or not isinstance(self.scenarios, int) \
@@ -123,7 +125,13 @@ class SweepSpec:
                              f"got {self.encoder_resolutions!r}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise SweepError(f"seed: a non-negative integer, got {self.seed!r}")
-        _check_names(self.contours, CONTOUR_NAMES, "contour")
+        if self.contours or not self.toolpaths:
+            _check_names(self.contours, CONTOUR_NAMES, "contour")
+        if self.toolpaths:
+            _check_names(self.toolpaths, self.toolpaths, "toolpath")
+            taken = sorted(set(self.toolpaths) & set(CONTOUR_NAMES))
+            if taken:
+                raise SweepError(f"toolpath {', '.join(taken)}: the name of a contour")
         _check_names(self.controllers, CONTROLLER_NAMES, "controller")
         need = estimated_memory(self.scenarios, len(self.controllers))
         if need > MEMORY_BUDGET:
@@ -134,6 +142,11 @@ class SweepSpec:
                 f"~{need / 1e9:.3g} GB of memory for their results; at most {fit} scenarios "
                 f"fit the sweep's budget of {MEMORY_BUDGET / 2 ** 30:g} GiB (run several "
                 "sweeps with other seeds instead)")
+
+    @property
+    def paths(self) -> tuple[str, ...]:
+        """The contours, then the toolpaths: scenario i runs paths[i % len(paths)]."""
+        return tuple(self.contours) + tuple(self.toolpaths)
 
     @property
     def runs(self) -> int:
@@ -223,7 +236,7 @@ def sample_scenarios(spec: SweepSpec, rng: np.random.Generator | None = None) ->
             else:
                 low, high = getattr(spec, _RANGE_OF[name])
                 values[name] = float(low + (high - low) * u) if high > low else float(low)
-        scenarios.append(Scenario(index=i, contour=spec.contours[i % len(spec.contours)],
+        scenarios.append(Scenario(index=i, contour=spec.paths[i % len(spec.paths)],
                                   **values))
     return scenarios
 

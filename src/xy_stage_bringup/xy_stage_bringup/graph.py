@@ -6,6 +6,9 @@ process per node talking over DDS), waits until the graph is connected, enables 
 stage, runs the contour and writes a run folder:
 
     <out>/params.yaml     the resolved parameters of every node (ROS 2 parameter file)
+    <out>/toolpath/FILE   a toolpath run: a copy of the toolpath file, which the planner
+                          streams (its path is the planner's ``toolpath`` in params.yaml;
+                          the summary's ``toolpath`` names the source and its SHA-256)
     <out>/bag/            rosbag2, MCAP: every topic of the run
     <out>/recording.rrd   the Rerun recording (unless Rerun goes to a viewer or is off)
     <out>/summary.json    outcome, metrics and timing
@@ -33,7 +36,7 @@ from diagnostic_msgs.msg import DiagnosticArray      # message classes: no rclpy
 from std_srvs.srv import SetBool
 
 from contour_planner.approach import ApproachError, approach_needed, plan_approach
-from contour_planner.parameters import planner_approach_limits, planner_travel
+from contour_planner.parameters import file_digest, planner_approach_limits, planner_travel
 from stage_contract import topics
 from stage_contract.runtime import freeze_heap
 from xy_stage_analysis import files
@@ -41,7 +44,8 @@ from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.batch import trace_metrics
 from xy_stage_analysis import outputs
 from xy_stage_analysis.outputs import write_failure
-from xy_stage_analysis.presets import Preset, write_parameter_file
+from xy_stage_analysis.presets import (TOOLPATH_FOLDER, Preset, PresetError, toolpath_name,
+                                       write_parameter_file)
 from xy_stage_analysis.runs import trace_from_bag
 from xy_stage_bringup.drives import drive_kind
 from xy_stage_bringup.ros_env import DomainInUse, check_domain_id
@@ -116,12 +120,41 @@ class RunOptions:
     busy_check_window: float = BUSY_CHECK_WINDOW   # look at the domain this long first [s]
     start: tuple[float, float] | None = None    # the simulated stage's position at tick 0 [m]
     #   (None: the contour's start); the planner approaches the contour's start from there
+    toolpath: Path | None = None     # a G-code, DXF or SVG file to run instead of ``contour``
+
+    @property
+    def path_name(self) -> str:
+        """What runs: the contour's name, or the toolpath's (its file's stem)."""
+        return toolpath_name(self.toolpath) if self.toolpath is not None else self.contour
+
+
+def run_preset(opts: RunOptions) -> Preset:
+    """The preset of the run: with a toolpath, one whose planner streams it (read,
+    feed-planned and checked against the travel: ``Preset.with_toolpaths``)."""
+    if opts.toolpath is None:
+        return opts.preset
+    return opts.preset.with_toolpaths(opts.toolpath, planner=True)
+
+
+def run_path(opts: RunOptions):
+    """The contour or toolpath of the run, checked against the travel (``PresetError``)."""
+    return run_preset(opts).contour(opts.path_name)
+
+
+def toolpath_copy(out: Path, toolpath: Path) -> Path:
+    """Where a run folder keeps its copy of the toolpath file (absolute)."""
+    return (Path(out) / TOOLPATH_FOLDER / Path(toolpath).name).absolute()
 
 
 def resolved_parameters(opts: RunOptions) -> dict:
     """The parameters of every node for this run, from the preset and the options."""
+    try:
+        contour = run_path(opts)
+    except PresetError as exc:
+        if opts.toolpath is None:
+            raise
+        raise RunError(f"--toolpath: {exc}") from exc        # refused before anything starts
     nodes = copy.deepcopy(opts.preset.nodes)
-    contour = opts.preset.contour(opts.contour)
     ticks = int(round(contour.duration / opts.preset.sample_time))
     lead = REALTIME_LEAD_TICKS if opts.mode == "realtime" else 0
     stage = nodes["/stage"]
@@ -131,6 +164,8 @@ def resolved_parameters(opts: RunOptions) -> dict:
     planner.update(contour=opts.contour, lead_ticks=lead,
                    **{f"{a}.{k}": stage[f"{a}.{k}"] for a in topics.AXES
                       for k in ("travel_min", "travel_max")})    # the approach stays in them
+    if opts.toolpath is not None:        # the planner streams the run folder's copy
+        planner["toolpath"] = str(toolpath_copy(opts.out, opts.toolpath))
     start = contour.start if opts.start is None else opts.start
     stage["x.initial_position"], stage["y.initial_position"] = map(float, start)
     for axis in topics.AXES:
@@ -475,9 +510,9 @@ def run_graph(opts: RunOptions) -> dict:
         held.release()
 
 
-def _make_run_folder(out: Path, nodes: dict, keep: Path) -> Path:
-    """Create ``out`` (and its missing parents below ``keep``) and its params.yaml; on a
-    failed write nothing of it is left."""
+def _make_run_folder(out: Path, nodes: dict, keep: Path, toolpath: Path | None = None) -> Path:
+    """Create ``out`` (and its missing parents below ``keep``), its copy of the toolpath
+    file (if any) and its params.yaml; on a failed write nothing of it is left."""
     params_file = out / "params.yaml"
     try:
         out.mkdir(parents=True)
@@ -487,6 +522,14 @@ def _make_run_folder(out: Path, nodes: dict, keep: Path) -> Path:
     except OSError as exc:
         _remove_run_folder(out.parent, keep)
         raise OutputError(write_failure(exc, out, prefer_path=True)) from exc
+    if toolpath is not None:
+        copied = toolpath_copy(out, toolpath)
+        try:
+            copied.parent.mkdir()
+            shutil.copyfile(toolpath, copied)
+        except OSError as exc:
+            _remove_run_folder(out, keep)
+            raise OutputError(write_failure(exc, copied, prefer_path=True)) from exc
     try:
         write_parameter_file(params_file, nodes)
     except OSError as exc:
@@ -515,7 +558,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         keep = keep.parent
     if interrupted:                      # before anything is written: nothing to keep
         raise StartInterrupted(f"{interrupted[0]} before the run started")
-    params_file = _make_run_folder(out, nodes, keep)
+    params_file = _make_run_folder(out, nodes, keep, opts.toolpath)
     sink = None
     rrd = out / "recording.rrd" if opts.rerun == "file" else None
     bag_path = out / "bag"
@@ -637,7 +680,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             f"the stage was switched off from outside at tick {disabled_tick} "
             f"(t = {disabled_tick * opts.preset.sample_time:.3f} s): zero current from then on")
     summary = {"outcome": outcome, "reason": reason, "preset": opts.preset.name,
-               "contour": opts.contour, "controller": opts.controller, "mode": opts.mode,
+               "contour": opts.path_name, "controller": opts.controller, "mode": opts.mode,
                "processes": "one per node" if opts.processes else "one",
                "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID"),
                "discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"),
@@ -649,6 +692,11 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
                "signal": None, "messages": counts}
     if shutdown_problem:
         summary["shutdown_error"] = shutdown_problem
+    if opts.toolpath is not None:
+        copied = toolpath_copy(out, opts.toolpath)
+        summary["toolpath"] = {"file": str(copied.relative_to(out.absolute())),
+                               "source": str(Path(opts.toolpath).absolute()),
+                               "sha256": file_digest(copied)}
     if bag_path.exists():
         try:
             summary.update(bag_metrics(bag_path, opts, nodes))
@@ -727,7 +775,7 @@ def bag_metrics(bag_path: Path, opts: RunOptions, nodes: dict) -> dict:
     """ATE, TESD, TV, HF and contour error of a run, from its bag (see ``runs``)."""
     with BagReader(bag_path) as reader:
         recorded = trace_from_bag(reader, opts.preset.sample_time)
-    metrics = trace_metrics(recorded.trace, opts.preset.sample_time,
-                            opts.preset.contour(opts.contour))
+    # a toolpath's contour error is the distance to its programmed path
+    metrics = trace_metrics(recorded.trace, opts.preset.sample_time, run_path(opts))
     metrics["ticks"] = len(recorded.ticks) - 1
     return metrics

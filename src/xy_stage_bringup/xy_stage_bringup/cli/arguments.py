@@ -10,6 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
+from contour_planner.toolpath import TOOLPATH_SUFFIXES
 from xy_stage_analysis.outputs import OutputError, check_new_folder
 from xy_stage_drive.protocol import parse_address
 
@@ -87,3 +88,16 @@ def new_run_folder(text: str) -> Path:
     except OutputError as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("--out: ")) from None
     return Path(text)
+
+
+def toolpath_file(text: str) -> Path:
+    """``--toolpath``: an existing G-code, DXF or SVG file, by its suffix (case-insensitive).
+    What is in it is read (and refused, naming the line) when the command starts."""
+    path = Path(text)
+    if path.suffix.lower() not in TOOLPATH_SUFFIXES:
+        raise argparse.ArgumentTypeError(
+            f"{text}: unknown toolpath format {path.suffix or '(no suffix)'!r}; known: "
+            f"{', '.join(TOOLPATH_SUFFIXES)}")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no such toolpath file")
+    return path

@@ -5,7 +5,7 @@ from __future__ import annotations
 from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_analysis import report
-from xy_stage_bringup.cli.arguments import name_list
+from xy_stage_bringup.cli.arguments import name_list, toolpath_file
 
 NAME = "report"
 HELP = ("turn runs (or a whole preset) into the paper's comparison: a table and figures, as "
@@ -19,6 +19,10 @@ def add_arguments(parser) -> None:
                         help="instead of runs: every contour x controller of PRESET on the batch engine")
     parser.add_argument("--contours", default=None, type=name_list(CONTOUR_NAMES, "contour"),
                         help="with --batch: comma-separated subset (default: all)")
+    parser.add_argument("--toolpath", type=toolpath_file, nargs="+", action="extend",
+                        default=None, metavar="FILE",
+                        help="with --batch: also (or, without --contours, only) these G-code, "
+                             "DXF or SVG files")
     parser.add_argument("--controllers", default=None,
                         type=name_list(CONTROLLER_NAMES, "controller"),
                         help="with --batch: comma-separated subset (default: all)")

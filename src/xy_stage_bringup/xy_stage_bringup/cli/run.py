@@ -13,7 +13,7 @@ from xy_stage_analysis.metrics import summary_text
 from xy_stage_analysis.outputs import RUNS_FOLDER, OutputError, check_new_folder, dated_folder
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup import graph
-from xy_stage_bringup.cli.arguments import drive, drive_id, new_run_folder
+from xy_stage_bringup.cli.arguments import drive, drive_id, new_run_folder, toolpath_file
 from xy_stage_bringup.cli.drive_key import key_file_problem
 from xy_stage_bringup.ros_env import DomainError, domain_id_arg, isolate, requested_domain
 
@@ -76,7 +76,12 @@ def rerun_target(text: str) -> str:
 
 def add_arguments(parser) -> None:
     parser.add_argument("--preset", default="reference")
-    parser.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
+    what = parser.add_mutually_exclusive_group()
+    what.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
+    what.add_argument("--toolpath", type=toolpath_file, default=None, metavar="FILE",
+                      help="run a G-code (.nc .ngc .gcode .tap .cnc), DXF or SVG file instead "
+                           "of a contour, feed-planned under the preset's /planner feed "
+                           "limits; the run folder keeps a copy")
     parser.add_argument("--controller", default="afsmc", choices=CONTROLLER_NAMES)
     parser.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"))
     parser.add_argument("--out", type=new_run_folder,
@@ -145,10 +150,13 @@ def default_out_problem(out: Path) -> str:
 
 def run(args) -> int:
     preset = load_preset(args.preset)
-    preset.contour(args.contour)
+    if args.toolpath is not None:        # read, planned and inside the travel, or refused
+        name = preset.with_toolpaths(args.toolpath, planner=True).contour().name
+    else:
+        name = preset.contour(args.contour).name
     preset.controller("x", args.controller)
     problem = option_problem(args)
-    out = args.out or dated_folder(RUNS_FOLDER, args.contour, args.controller, args.mode)
+    out = args.out or dated_folder(RUNS_FOLDER, name, args.controller, args.mode)
     if not problem and args.out is None:
         problem = default_out_problem(out)
     try:
@@ -164,7 +172,7 @@ def run(args) -> int:
               "(and a drive there can receive its commands)", file=sys.stderr)
     domain = isolate(domain, args.discovery_range)
     rerun = None if args.rerun == "none" else args.rerun
-    print(f"xystage run: {preset.name} / {args.contour} / {args.controller}, {args.mode}, "
+    print(f"xystage run: {preset.name} / {name} / {args.controller}, {args.mode}, "
           f"{'one process per node' if args.processes else 'one process'}; "
           f"ROS_DOMAIN_ID={domain} ({source}), discovery {args.discovery_range}; out {out}",
           file=sys.stderr, flush=True)
@@ -174,7 +182,7 @@ def run(args) -> int:
             mode=args.mode, processes=args.processes, rerun=rerun, timeout=args.timeout,
             drive=args.drive, drive_id=args.drive_id or "",
             drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout,
-            start=args.start,
+            start=args.start, toolpath=args.toolpath,
             key_file=str(Path(args.key_file).absolute()) if args.key_file else ""))
     except graph.OutputError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)

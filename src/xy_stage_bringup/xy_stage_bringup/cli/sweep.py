@@ -13,12 +13,13 @@ from pathlib import Path
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from contour_planner.contours import CONTOUR_NAMES, ContourError
+from contour_planner.parameters import file_digest
 from xy_stage_analysis import sweep
 from xy_stage_analysis.outputs import OutputError, check_new_folder, writing
-from xy_stage_analysis.presets import PresetError, load_preset
+from xy_stage_analysis.presets import PresetError, load_preset, toolpath_name
 from xy_stage_analysis.sweep import (DEFAULT_CHUNK_SCENARIOS, LOCAL_EXECUTORS,
                                      MAX_SCHEDULER_TIMEOUT, Range, SweepError, SweepSpec)
-from xy_stage_bringup.cli.arguments import name_list
+from xy_stage_bringup.cli.arguments import name_list, toolpath_file
 from xy_stage_sim.parameters import AXIS_PARAMETERS
 
 NAME = "sweep"
@@ -118,9 +119,14 @@ def add_arguments(parser) -> None:
                              "controller, so 334 scenarios x 3 controllers = 1002 runs")
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="random seed, a non-negative integer (default 0)")
-    parser.add_argument("--contours", default=CONTOUR_NAMES, type=name_list(CONTOUR_NAMES, "contour"),
+    parser.add_argument("--contours", default=None, type=name_list(CONTOUR_NAMES, "contour"),
                         help=f"comma-separated subset of {','.join(CONTOUR_NAMES)}; "
-                             "scenario i runs contour i mod count (default: all)")
+                             "scenario i runs contour i mod count (default: all, or none with "
+                             "--toolpath)")
+    parser.add_argument("--toolpath", type=toolpath_file, nargs="+", action="extend",
+                        default=None, metavar="FILE",
+                        help="also (or, without --contours, only) run these G-code, DXF or "
+                             "SVG files, after the contours in the i mod count rotation")
     parser.add_argument("--controllers", default=CONTROLLER_NAMES,
                         type=name_list(CONTROLLER_NAMES, "controller"),
                         help=f"comma-separated subset of {','.join(CONTROLLER_NAMES)}")
@@ -190,7 +196,10 @@ def spec_from_args(args) -> SweepSpec:
                      disturbance_frequency=tuple(args.disturbance_frequency),
                      cross_coupling=(-args.cross_coupling, args.cross_coupling),
                      encoder_resolutions=tuple(args.encoder_resolutions),
-                     contours=tuple(args.contours), controllers=tuple(args.controllers))
+                     contours=tuple(args.contours if args.contours is not None else
+                                    (() if args.toolpath else CONTOUR_NAMES)),
+                     controllers=tuple(args.controllers),
+                     toolpaths=tuple(toolpath_name(f) for f in args.toolpath or ()))
 
 
 def run(args) -> int:
@@ -210,9 +219,10 @@ def _sweep(args) -> int:
     workers = sweep.check_workers(args.workers if args.workers is not None
                                   else (os.cpu_count() or 1))
     kind = args.executor or "processes"
-    preset = load_preset(args.preset)
+    # the toolpaths go to the workers inside the preset, planned here (no file there)
+    preset = load_preset(args.preset).with_toolpaths(*(args.toolpath or ()))
     spec = spec_from_args(args)
-    for contour in spec.contours:        # sizes and travel, before any work
+    for contour in spec.paths:           # sizes and travel, before any work
         preset.contour(contour)
     out = Path(args.out) if args.out else None
     if out is not None:
@@ -254,6 +264,9 @@ def _sweep(args) -> int:
                     "spec": spec.as_dict(), "runs": spec.runs, "executor": where,
                     "wall_time_s": seconds, "compile_time_s": compile_s,
                     "summary": summary, "paired_wins": paired}
+        if args.toolpath:
+            document["toolpaths"] = [{"name": toolpath_name(f), "file": str(f.absolute()),
+                                      "sha256": file_digest(f)} for f in args.toolpath]
         text = (f"# Robustness sweep of preset `{preset.name}`\n\n{timing}.\n\n"
                 f"Command: `{command}`\n\nSpec: `{json.dumps(spec.as_dict())}`\n\n"
                 "Per controller over every scenario: median / p95 / worst (max); "
