@@ -147,3 +147,32 @@ def test_the_registry_gives_every_contour_its_sizes_as_planner_parameters():
     assert shifted.length == pytest.approx(4 * (0.02 - 2 * 0.005) + 2 * math.pi * 0.005)
     with pytest.raises(TypeError, match="unknown size"):
         make_contour("star", star_size=0.01)
+
+
+@pytest.mark.parametrize("name", CONTOUR_NAMES)
+def test_a_contour_is_a_programmed_path_of_its_lines_and_arcs(name):
+    contour = make_contour(name)
+    path = contour.path                       # ProgrammedPath checks that the moves join
+    assert path.name == name and path.primitives == contour.primitives
+    assert path.length == pytest.approx(contour.length, rel=1e-12)
+    np.testing.assert_allclose(path.start, contour.start, atol=1e-15)
+    np.testing.assert_allclose(path.end, contour.end, atol=1e-15)
+    # the contour error to the path is the contour's own, bit for bit
+    points = contour.sample(np.linspace(0.0, contour.duration, 997))[:, :2] + [3e-5, -2e-5]
+    np.testing.assert_array_equal(path.distance(points), contour.distance(points))
+
+
+def test_a_contour_path_is_programmed_at_each_groups_cruise_speed():
+    contour = make_contour("star", duration=10.0, ramp_time=0.5)
+    # five strokes of 25 mm in 2 s each, ramps of 0.5 s: V_c = L / (T_g - T_r)
+    assert [m.feed for m in contour.path.moves] == pytest.approx([0.025 / 1.5] * 5, rel=1e-12)
+    sampled = contour.sample(np.array([1.0]))      # mid-stroke: cruising
+    assert np.hypot(*sampled[0, 2:4]) == pytest.approx(0.025 / 1.5, rel=1e-12)
+    assert not any(m.rapid for m in contour.path.moves)
+
+
+def test_the_window_is_a_toolpath_with_true_corner_arcs():
+    path = make_contour("window").path
+    kinds = [type(m.primitive).__name__ for m in path.moves]
+    assert kinds == ["Arc", "Line"] * 4
+    assert {m.primitive.radius for m in path.moves if isinstance(m.primitive, Arc)} == {0.01}

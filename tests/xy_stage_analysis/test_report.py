@@ -279,3 +279,30 @@ def test_an_out_that_cannot_be_written_is_refused_before_the_cases(short_preset,
     assert "a-file is not a folder, so" in capsys.readouterr().err
     assert report_cli(short_preset, "/proc/report") == 2
     assert "cannot write in /proc" in capsys.readouterr().err
+
+
+def test_a_toolpath_report_shows_the_path_the_feed_and_the_contour_error(short_preset, tmp_path):
+    from support.toolpaths import slot_path, toolpath_of
+    from xy_stage_analysis.report import programmed_feed
+    from xy_stage_analysis.runs import run_of_case
+    preset = load_preset(short_preset)
+    toolpath = toolpath_of(slot_path(size=0.001, feed=0.004), 0.6, preset.sample_time)
+    carrying = preset.carrying(toolpath)
+    results, _ = run_batch(carrying, ("slot", "circle"), ("sat", "afsmc"))
+    report = write_report([run_of_case(r, carrying) for r in results], tmp_path / "r", "tp")
+    text = report.read_text()
+    for figure in ("slot.png", "slot_path.png", "circle.png"):
+        assert (tmp_path / "r" / figure).read_bytes().startswith(PNG)
+    assert "(slot_path.png)" in text and "circle_path.png" not in text   # a toolpath's only
+    table = json.loads((tmp_path / "r" / "table.json").read_text())
+    for case in results:
+        assert table["cells"][case.controller][case.contour]["contour_error_um"] \
+            == case.metrics["contour_error_um"]
+    # the programmed feed along the reference: each move's, none on the rapid
+    reference = toolpath.table[:, :2]
+    feed = programmed_feed(toolpath, reference)
+    assert np.nanmax(feed) == np.nanmin(feed) == 0.004
+    travelled = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(reference, axis=0),
+                                                                 axis=1))))
+    on_rapid = travelled > toolpath.length - 0.001 + 1e-9
+    assert np.isnan(feed[on_rapid]).all() and not np.isnan(feed[~on_rapid]).any()

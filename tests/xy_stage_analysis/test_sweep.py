@@ -370,3 +370,25 @@ def test_a_full_tmpfs_leaves_nothing_and_a_roomy_one_gets_everything(short_prese
         assert run_tiny_sweep(short_preset, disk / "sweep") == 0
         assert sorted(os.listdir(disk / "sweep")) == ["summary.md", "sweep.json", "sweep.png"]
         assert json.loads((disk / "sweep" / "sweep.json").read_text())["summary"]
+
+
+def test_a_toolpath_in_the_sweep_runs_in_turn_with_the_contours(preset):
+    from support.toolpaths import slot_path, toolpath_of
+    toolpath = toolpath_of(slot_path(size=0.001, feed=0.004), 0.4, preset.sample_time)
+    carrying = preset.carrying(toolpath)
+    spec = SweepSpec(scenarios=4, seed=2, contours=("circle",), toolpaths=("slot",),
+                     controllers=("sat", "afsmc"))
+    assert [s.contour for s in sample_scenarios(spec)] == ["circle", "slot"] * 2
+    # in worker processes too: the toolpath travels inside the preset, no file needed
+    with local_executor(2, "processes", carrying) as executor:
+        rows = run_sweep(carrying, spec, executor, progress=False, chunk_scenarios=1)
+    scenarios = sample_scenarios(spec)
+    for row in rows:
+        scenario = scenarios[row["scenario"]]
+        expected = run_case(carrying, scenario.contour, row["controller"],
+                            *perturbed_plants(carrying, scenario)).metrics
+        assert {k: row[k] for k in expected} == expected
+    only = SweepSpec(scenarios=2, contours=(), toolpaths=("slot",))
+    assert only.paths == ("slot",)
+    with pytest.raises(SweepError, match="the name of a contour"):
+        SweepSpec(scenarios=2, contours=(), toolpaths=("star",))
