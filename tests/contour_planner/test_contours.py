@@ -7,6 +7,7 @@ import pytest
 from contour_planner.contours import (CONTOUR_NAMES, SHAPES, SIZE_PARAMETERS, Arc, ContourError,
                                       Line, feed_profile, make_contour, one_size)
 from contour_planner.parameters import PLANNER_PARAMETERS
+from contour_planner.paths import programmed_path
 
 DT = 1e-4
 LENGTHS = {"star": 5 * 0.025, "circle": 2 * math.pi * 0.025, "four_leaf": 4 * math.pi * 0.0075,
@@ -152,7 +153,7 @@ def test_the_registry_gives_every_contour_its_sizes_as_planner_parameters():
 @pytest.mark.parametrize("name", CONTOUR_NAMES)
 def test_a_contour_is_a_programmed_path_of_its_lines_and_arcs(name):
     contour = make_contour(name)
-    path = contour.path                       # ProgrammedPath checks that the moves join
+    path = programmed_path(contour)           # ProgrammedPath checks that the moves join
     assert path.name == name and path.primitives == contour.primitives
     assert path.length == pytest.approx(contour.length, rel=1e-12)
     np.testing.assert_allclose(path.start, contour.start, atol=1e-15)
@@ -165,14 +166,14 @@ def test_a_contour_is_a_programmed_path_of_its_lines_and_arcs(name):
 def test_a_contour_path_is_programmed_at_each_groups_cruise_speed():
     contour = make_contour("star", duration=10.0, ramp_time=0.5)
     # five strokes of 25 mm in 2 s each, ramps of 0.5 s: V_c = L / (T_g - T_r)
-    assert [m.feed for m in contour.path.moves] == pytest.approx([0.025 / 1.5] * 5, rel=1e-12)
+    assert [m.feed for m in programmed_path(contour).moves] == pytest.approx([0.025 / 1.5] * 5, rel=1e-12)
     sampled = contour.sample(np.array([1.0]))      # mid-stroke: cruising
     assert np.hypot(*sampled[0, 2:4]) == pytest.approx(0.025 / 1.5, rel=1e-12)
-    assert not any(m.rapid for m in contour.path.moves)
+    assert not any(m.rapid for m in programmed_path(contour).moves)
 
 
 def test_the_window_is_a_toolpath_with_true_corner_arcs():
-    path = make_contour("window").path
+    path = programmed_path(make_contour("window"))
     kinds = [type(m.primitive).__name__ for m in path.moves]
     assert kinds == ["Arc", "Line"] * 4
     assert {m.primitive.radius for m in path.moves if isinstance(m.primitive, Arc)} == {0.01}

@@ -7,8 +7,9 @@ import pytest
 
 from contour_planner.approach import Travel
 from contour_planner.contours import Arc, Line, make_contour
-from contour_planner.parameters import (PLANNER_PARAMETERS, path_bounds, planner_feed_limits,
-                                        planner_path, planner_toolpath, travel_problem)
+from contour_planner.parameters import (PLANNER_PARAMETERS, planner_feed_limits, planner_path,
+                                        planner_toolpath)
+from contour_planner.paths import path_bounds, travel_problem
 from contour_planner.toolpath import Move, ProgrammedPath, ToolpathError
 from stage_contract.schema import check_value, defaults
 

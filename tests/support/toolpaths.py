@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from contour_planner.contours import Arc, Contour, Line
+from contour_planner.paths import programmed_path
 from contour_planner.toolpath import Move, ProgrammedPath, Toolpath
 
 
@@ -22,11 +23,11 @@ def toolpath_of(path: ProgrammedPath, duration: float, sample_time: float = 0.00
 
 def contour_as_toolpath(contour: Contour, sample_time: float = 0.001) -> Toolpath:
     """A Table 1 contour as a toolpath of the same kind and the same time law: its
-    ``path`` (lines and arcs) and its own samples."""
+    programmed path (``paths.programmed_path``: its lines and arcs) and its own samples."""
     samples = int(round(contour.duration / sample_time)) + 1
     table = contour.sample(np.arange(samples) * sample_time)
     steps = np.linalg.norm(np.diff(table[:, :2], axis=0), axis=1)
-    return Toolpath(contour.name, contour.path, sample_time, table,
+    return Toolpath(contour.name, programmed_path(contour), sample_time, table,
                     np.concatenate(([0.0], np.cumsum(steps))))
 
 

@@ -152,19 +152,6 @@ class Contour:
         ramps = np.minimum(self.ramp_time, durations / 3.0)
         return self.group_lengths / (durations - ramps)
 
-    @property
-    def path(self):
-        """The contour as a programmed path (``toolpath.ProgrammedPath``): its primitives
-        as moves, each programmed at its group's cruise speed V_c, so that the report and
-        the Rerun view draw a contour and a toolpath alike. (A toolpath of this path has
-        the same lines and arcs, and so the same contour error; its time law is the feed
-        planner's, not ``feed_profile``.)"""
-        from contour_planner.toolpath import Move, ProgrammedPath   # toolpath imports this module
-        return ProgrammedPath(self.name, tuple(
-            Move(primitive, float(speed), source=f"{self.name} group {g + 1}")
-            for g, (group, speed) in enumerate(zip(self.groups, self.cruise_speeds))
-            for primitive in group))
-
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference at times ``t`` [s]: array (len(t), 6) of x, y, vx, vy, ax, ay (SI)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))

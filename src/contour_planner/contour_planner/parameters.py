@@ -14,8 +14,7 @@ from pathlib import Path
 
 from contour_planner.approach import ApproachLimits, Travel
 from contour_planner.contours import CONTOUR_NAMES, SIZE_PARAMETERS, Contour, make_contour
-from contour_planner.toolpath import (FeedLimits, Toolpath, ToolpathError, load_toolpath,
-                                      primitive_bounds)
+from contour_planner.toolpath import FeedLimits, Toolpath, ToolpathError, load_toolpath
 
 PLANNER_PARAMETERS = {
     "contour": dict(default="star", choices=CONTOUR_NAMES,
@@ -146,27 +145,3 @@ def planner_path(values: dict) -> Contour | Toolpath:
     """What validated planner parameters stream: the toolpath when ``toolpath`` names a
     file, else the contour."""
     return planner_toolpath(values) if values["toolpath"] else planner_contour(values)
-
-
-def path_bounds(path) -> tuple[float, float, float, float]:
-    """(xmin, ymin, xmax, ymax) [m] of a contour or toolpath: of its lines and arcs, and
-    of a toolpath's planned reference (its corners are rounded inside the path, but the
-    travel is checked on what is streamed)."""
-    boxes = [primitive_bounds(p) for p in path.primitives]
-    table = getattr(path, "table", None)
-    if table is not None and len(table):
-        boxes.append((float(table[:, 0].min()), float(table[:, 1].min()),
-                      float(table[:, 0].max()), float(table[:, 1].max())))
-    return (min(b[0] for b in boxes), min(b[1] for b in boxes),
-            max(b[2] for b in boxes), max(b[3] for b in boxes))
-
-
-def travel_problem(path, travel: Travel) -> str | None:
-    """Why ``path`` (a contour or a toolpath) does not fit in ``travel`` (one line), or None."""
-    xmin, ymin, xmax, ymax = path_bounds(path)
-    for i, (axis, low, high) in enumerate((("x", xmin, xmax), ("y", ymin, ymax))):
-        if low < travel.low[i] or high > travel.high[i]:
-            return (f"{path.name} spans {axis} = {low * 1e3:.3f} .. {high * 1e3:.3f} mm, "
-                    f"outside the travel of axis {axis} ({travel.low[i] * 1e3:g} .. "
-                    f"{travel.high[i] * 1e3:g} mm)")
-    return None

@@ -43,8 +43,8 @@ from contour_planner.approach import (ApproachError, approach_needed, measured_x
                                       plan_approach)
 from contour_planner.contours import APPROACH_CONTOUR, ContourError, one_size
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
-                                        planner_contour, planner_path, planner_travel,
-                                        travel_problem)
+                                        planner_contour, planner_path, planner_travel)
+from contour_planner.paths import travel_problem
 from contour_planner.toolpath import ToolpathError
 from stage_contract import cdr, topics
 from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, spin_node

@@ -30,8 +30,8 @@ from afsmc_controller.controller import ControllerParams
 from afsmc_controller.parameters import (CONTROLLER_NODE_PARAMETERS, CONTROLLER_PARAMETERS,
                                          controller_params)
 from contour_planner.contours import CONTOUR_NAMES, Contour
-from contour_planner.parameters import (PLANNER_PARAMETERS, path_bounds, planner_contour,
-                                        planner_toolpath)
+from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour, planner_toolpath
+from contour_planner.paths import path_bounds
 from contour_planner.toolpath import Toolpath, ToolpathError
 from stage_contract.schema import check_value
 from xy_stage_analysis.batch import ClosedLoop

@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from afsmc_controller.controller import CONTROLLER_NAMES, LAW, LAWS
 from contour_planner.contours import CONTOUR_NAMES, Contour
+from contour_planner.paths import programmed_path
 from xy_stage_analysis.bag import BagError
 from xy_stage_analysis.batch import run_batch
 from xy_stage_analysis.files import write_text_atomic
@@ -399,8 +400,8 @@ def programmed_feed(path, reference: np.ndarray) -> np.ndarray:
     lengths (the feed planner rounds corners inside ``corner_tolerance``, so the two agree
     to within it). NaN on a rapid (it runs at the axis limits, not at a feed).
 
-    ``path`` is a contour or a toolpath; its ``path`` is the ``ProgrammedPath``."""
-    programmed = path.path
+    ``path`` is a contour or a toolpath (``paths.programmed_path``)."""
+    programmed = programmed_path(path)
     moves = programmed.moves
     ends = np.cumsum([m.primitive.length for m in moves])
     steps = np.linalg.norm(np.diff(reference, axis=0), axis=1)
@@ -419,7 +420,7 @@ def path_speed(t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def drawn_path(path, points_per_metre: float = 2e5) -> list[tuple[np.ndarray, bool]]:
     """The programmed path as polylines [m] to draw, one per move: (points (n, 2), rapid)."""
     lines = []
-    for move in path.path.moves:
+    for move in programmed_path(path).moves:
         primitive = move.primitive
         count = max(2, int(primitive.length * points_per_metre) + 1) \
             if hasattr(primitive, "radius") else 2
@@ -431,25 +432,27 @@ def plot_path(runs: list[Run], labels: list[str], path: Path) -> None:
     """The figure of a toolpath's runs: the programmed path and the measured one, the feed
     along it and the contour error (the distance to the programmed path, as the metrics
     measure it)."""
+    # matplotlib (~0.6 s) and rerun_sink (rerun, ~0.5 s): only where a figure is drawn
     import matplotlib
-    matplotlib.use("Agg")
+    matplotlib.use("Agg")          # no display: before pyplot is imported
     import matplotlib.pyplot as plt
-    from xy_stage_analysis.rerun_sink import closest_points     # imports rerun: only here
+    from xy_stage_analysis.rerun_sink import closest_points
 
     programmed = runs[0].path
+    moves = programmed_path(programmed)
     fig, (ax_xy, ax_feed, ax_err) = plt.subplots(1, 3, figsize=(16, 5.2),
                                                  constrained_layout=True)
     for points, rapid in drawn_path(programmed):
         ax_xy.plot(points[:, 0] * 1e3, points[:, 1] * 1e3, color="0.6" if rapid else "k",
                    ls=":" if rapid else "-", lw=1)
     ax_xy.plot([], [], "k-", lw=1, label="programmed path")
-    if any(m.rapid for m in programmed.path.moves):
+    if any(m.rapid for m in moves.moves):
         ax_xy.plot([], [], color="0.6", ls=":", lw=1, label="rapid")
     errors = []
     for run in runs:
         actual = np.column_stack([run.column("x"), run.column("y")])
         errors.append(programmed.distance(actual))
-    xmin, ymin, xmax, ymax = programmed.path.bounds()
+    xmin, ymin, xmax, ymax = moves.bounds()
     size, worst = max(xmax - xmin, ymax - ymin), max(float(np.nanmax(e)) for e in errors)
     magnify = magnification_of(size, worst)
     first = runs[0]
@@ -479,8 +482,8 @@ def plot_path(runs: list[Run], labels: list[str], path: Path) -> None:
     for ax in (ax_xy, ax_feed, ax_err):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"toolpath {first.contour}: {programmed.path.length * 1e3:.1f} mm, "
-                 f"{len(programmed.path.moves)} moves, {programmed.duration:g} s")
+    fig.suptitle(f"toolpath {first.contour}: {moves.length * 1e3:.1f} mm, "
+                 f"{len(moves.moves)} moves, {programmed.duration:g} s")
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
@@ -574,11 +577,12 @@ def ignored_option_notes(args) -> list[str]:
     ``--controllers`` select the cases of ``--batch`` only, and ``--batch PRESET`` names
     its own preset, so ``--preset`` does nothing there."""
     notes = []
-    if not args.batch and (args.contours is not None or args.controllers is not None
-                           or getattr(args, "toolpath", None)):
-        notes.append("--contours/--controllers/--toolpath select the cases of --batch; they "
-                     "have no effect on run folders and bags (each holds one contour or "
-                     "toolpath and one controller)")
+    if not args.batch and (args.contours is not None or args.controllers is not None):
+        notes.append("--contours/--controllers select the cases of --batch; they have no "
+                     "effect on run folders and bags (each holds one contour and controller)")
+    if not args.batch and getattr(args, "toolpath", None):
+        notes.append("--toolpath adds cases to --batch; a run folder of a toolpath keeps a "
+                     "copy of its file, which the report reads")
     if args.batch and args.preset is not None:
         notes.append(f"--preset {args.preset} has no effect with --batch, which runs the "
                      f"preset it names ({args.batch})")
