@@ -1,0 +1,88 @@
+"""The planner node streaming a toolpath (parameter ``toolpath``), in its own ROS context (a
+test publisher stands in for the stage): the same setpoints as the planned toolpath, under
+its name; a toolpath that cannot be read or leaves the travel is refused when the node
+starts."""
+import numpy as np
+import pytest
+
+from contour_planner.approach import ApproachError
+from contour_planner.parameters import PLANNER_PARAMETERS, planner_toolpath
+from contour_planner.planner_node import PlannerNode
+from stage_contract.schema import defaults
+
+from sensor_msgs.msg import JointState
+from stage_contract import topics
+from stage_contract.ros import SETPOINT_QOS, STATE_QOS
+from stage_interfaces.msg import ContourSetpoint
+
+from support.ros_harness import Harness
+
+# a slot of 2 mm: a line, a half circle, a line back, a rapid home (mm, mm/min)
+SLOT_GCODE = """G21 G90
+G0 X0 Y0
+G1 X2 Y0 F300
+G3 X2 Y2 I0 J1
+G1 X0 Y2
+G0 X0 Y0
+M2
+"""
+
+
+TS_NS = 1_000_000
+
+
+def stream(h: Harness, overrides: dict, position):
+    """Start a planner, send it states at rest at ``position`` (tick 0, then every 200
+    ticks) and return every setpoint it streamed, by tick (until the last one)."""
+    planner = h.add(PlannerNode, overrides)
+    stage = h.node("fake_stage")
+    pub = stage.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+    got: dict[int, ContourSetpoint] = {}
+    stage.create_subscription(ContourSetpoint, topics.SETPOINT,
+                              lambda m: got.__setitem__(int(m.tick), m), SETPOINT_QOS)
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0
+                        and planner.pub.get_subscription_count() > 0)
+    tick = 0
+    while not any(m.last for m in got.values()):
+        msg = JointState(name=["x", "y"], position=list(position), velocity=[0.0, 0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(tick * TS_NS, 1_000_000_000)
+        pub.publish(msg)
+        assert h.spin_until(lambda: any(m.last for m in got.values()) or (tick + 200) in got,
+                            timeout=2.0)
+        tick += 200
+    return got
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def test_a_missing_toolpath_file_is_refused_when_the_planner_starts(harness, tmp_path):
+    with pytest.raises(ApproachError, match="no such toolpath file"):
+        harness.add(PlannerNode, {"toolpath": str(tmp_path / "gone.nc")})
+
+
+def test_the_planner_streams_the_planned_toolpath_under_its_name(harness, tmp_path):
+    file = tmp_path / "slot.nc"
+    file.write_text(SLOT_GCODE)
+    overrides = {"toolpath": str(file)}
+    toolpath = planner_toolpath({**defaults(PLANNER_PARAMETERS), **overrides})
+    n = toolpath.table.shape[0] - 1
+    got = stream(harness, overrides, (0.0, 0.0))
+    assert sorted(got) == list(range(n + 1))
+    assert {m.contour for m in got.values()} == {"slot"}
+    recorded = np.array([[got[k].x, got[k].y, got[k].vx, got[k].vy, got[k].ax, got[k].ay]
+                         for k in range(n + 1)])
+    np.testing.assert_array_equal(recorded, toolpath.table)       # bit for bit
+    assert got[n].last and not any(got[k].last for k in range(n))
+
+
+def test_a_toolpath_outside_the_travel_is_refused_when_the_planner_starts(harness, tmp_path):
+    file = tmp_path / "slot.nc"
+    file.write_text(SLOT_GCODE)
+    with pytest.raises(ApproachError, match=r"slot spans x = 0.000 .. 3.0\d\d mm, outside "
+                                            r"the travel of axis x \(-130 .. 2 mm\)"):
+        harness.add(PlannerNode, {"toolpath": str(file), "x.travel_max": 0.002})
