@@ -89,6 +89,9 @@ def test_the_run_folder_keeps_the_file_and_the_report_rebuilds_the_toolpath(slot
                                                             rel=1e-12)
     assert main(["report", str(moved), "--quiet", "--out", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "slot_path.png").is_file()
+    # the Rerun view of the moved folder measures against the same toolpath
+    from xy_stage_analysis.rerun_sink import run_parameters
+    assert run_parameters(moved / "bag").planner["toolpath"] == str(moved / "toolpath" / "slot.nc")
 
 
 def test_a_toolpath_outside_the_travel_is_refused_before_anything_starts(short_preset,

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from contour_planner.approach import ApproachLimits, Travel
 from contour_planner.contours import CONTOUR_NAMES, SIZE_PARAMETERS, Contour, make_contour
-from contour_planner.toolpath import FeedLimits, Toolpath, ToolpathError, load_toolpath
+from contour_planner.toolpath import FeedLimits, Toolpath, ToolpathError
+from contour_planner.toolpath_files import load_toolpath
 
 PLANNER_PARAMETERS = {
     "contour": dict(default="star", choices=CONTOUR_NAMES,
