@@ -94,6 +94,17 @@ def test_the_run_folder_keeps_the_file_and_the_report_rebuilds_the_toolpath(slot
     assert run_parameters(moved / "bag").planner["toolpath"] == str(moved / "toolpath" / "slot.nc")
 
 
+def test_a_resimulated_toolpath_run_keeps_its_file_and_its_contour_error(slot_run, tmp_path):
+    from xy_stage_analysis.resim import resimulate
+    _, out = slot_run
+    summary = resimulate(out, controller="sat", out=tmp_path / "re", rerun=False)
+    assert "contour_error_um" in summary and not summary.get("note")
+    assert (tmp_path / "re" / "toolpath" / "slot.nc").read_bytes() == \
+        (out / "toolpath" / "slot.nc").read_bytes()
+    run = load_run(tmp_path / "re")
+    assert run.path is not None and run.metrics["contour_error_um"] == summary["contour_error_um"]
+
+
 def test_a_toolpath_outside_the_travel_is_refused_before_anything_starts(short_preset,
                                                                          tmp_path, capsys):
     file = tmp_path / "far.nc"

@@ -20,12 +20,13 @@ batch engine does not compute are written as NaN (the theta norms of ControllerS
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from contour_planner.contours import APPROACH_CONTOUR
+from contour_planner.contours import APPROACH_CONTOUR, CONTOUR_NAMES
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, BagReader, bag_qos, deserializer, typestore
 from xy_stage_analysis.bag_writer import open_bag_writer
@@ -34,7 +35,8 @@ from xy_stage_analysis.files import write_json_atomic
 from xy_stage_analysis.metrics import METRIC, SUMMARY_METRICS
 from xy_stage_analysis.outputs import (RUNS_FOLDER, check_new_folder, dated_folder, staged_folder,
                                        writing)
-from xy_stage_analysis.presets import Preset, load_preset, write_parameter_file
+from xy_stage_analysis.presets import (TOOLPATH_FOLDER, Preset, load_preset,
+                                       write_parameter_file)
 from xy_stage_analysis.runs import bag_run_metrics, run_folder, run_folder_preset, trace_from_bag
 
 
@@ -225,8 +227,19 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
                 nodes[f"/{axis}/controller"]["controller"] = controller
             if original is not None:     # the recorded path: its contour error stays measurable
                 nodes["/planner"] = dict(original.nodes["/planner"])
-            if setpoints.contour:
+            if setpoints.contour in CONTOUR_NAMES:     # (a toolpath's name is its file's)
                 nodes["/planner"]["contour"] = setpoints.contour
+            measured_nodes = nodes
+            toolpath = nodes["/planner"].get("toolpath", "")
+            if toolpath and Path(toolpath).is_file():
+                # a toolpath run: the new folder keeps its own copy of the file, as a run
+                # folder does (graph.toolpath_copy), and names it in params.yaml
+                name = Path(toolpath).name
+                (work / TOOLPATH_FOLDER).mkdir()
+                shutil.copyfile(toolpath, work / TOOLPATH_FOLDER / name)
+                nodes["/planner"]["toolpath"] = str((out / TOOLPATH_FOLDER / name).absolute())
+                measured_nodes = {**nodes, "/planner": {
+                    **nodes["/planner"], "toolpath": str(work / TOOLPATH_FOLDER / name)}}
             write_parameter_file(work / "params.yaml", nodes)
             write_trace_bag(work / "bag", trace, setpoints, preset, controller)
             summary = {"outcome": "finished", "mode": "resim", "preset": preset.name,
@@ -237,7 +250,8 @@ def resimulate(source: str | Path, preset: str | Path | Preset | None = None,
             with BagReader(work / "bag") as reader:      # measured as every recorded run is
                 written = trace_from_bag(reader, preset.sample_time,
                                          joint_names=joint_names_of(preset))
-            metrics, note = bag_run_metrics(written, dataclasses.replace(preset, nodes=nodes))
+            metrics, note = bag_run_metrics(written,
+                                            dataclasses.replace(preset, nodes=measured_nodes))
             summary.update(metrics)
             notes = [n for n in (note, comparison_problem) if n]
             if notes:
