@@ -77,7 +77,10 @@ def rerun_target(text: str) -> str:
 def add_arguments(parser) -> None:
     parser.add_argument("--preset", default="reference")
     what = parser.add_mutually_exclusive_group()
-    what.add_argument("--contour", default="star", choices=CONTOUR_NAMES)
+    # default None, not "star": argparse sees a conflict with --toolpath only for a value
+    # that is not the default object itself
+    what.add_argument("--contour", default=None, choices=CONTOUR_NAMES,
+                      help="contour of Table 1 (default: star)")
     what.add_argument("--toolpath", type=toolpath_file, default=None, metavar="FILE",
                       help="run a G-code (.nc .ngc .gcode .tap .cnc), DXF or SVG file instead "
                            "of a contour, feed-planned under the preset's /planner feed "
@@ -149,6 +152,8 @@ def default_out_problem(out: Path) -> str:
 
 
 def run(args) -> int:
+    if args.contour is None:
+        args.contour = "star"
     preset = load_preset(args.preset)
     if args.toolpath is not None:        # read, planned and inside the travel, or refused
         name = preset.with_toolpaths(args.toolpath, planner=True).contour().name
