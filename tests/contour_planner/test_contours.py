@@ -164,9 +164,11 @@ def test_a_contour_is_a_programmed_path_of_its_lines_and_arcs(name):
     assert path.length == pytest.approx(contour.length, rel=1e-12)
     np.testing.assert_allclose(path.start, contour.start, atol=1e-15)
     np.testing.assert_allclose(path.end, contour.end, atol=1e-15)
-    # the contour error to the path is the contour's own, bit for bit
+    # the contour error to the path is the contour's own (to rounding: the path's distance
+    # is computed another way)
     points = contour.sample(np.linspace(0.0, contour.duration, 997))[:, :2] + [3e-5, -2e-5]
-    np.testing.assert_array_equal(path.distance(points), contour.distance(points))
+    np.testing.assert_allclose(path.distance(points), contour.distance(points), rtol=0,
+                               atol=1e-15)
 
 
 def test_a_contour_path_is_programmed_at_each_groups_cruise_speed():

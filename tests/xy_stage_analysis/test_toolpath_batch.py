@@ -27,8 +27,13 @@ def test_a_contour_as_a_toolpath_of_its_own_time_law_gives_its_results(short_pre
     for controller in ("afsmc", "sat"):
         expected = run_case(preset, contour, controller)
         got = run_case(carrying, f"{contour}_path", controller)
-        np.testing.assert_array_equal(got.trace, expected.trace)
-        assert got.metrics == expected.metrics           # every metric, the contour error too
+        np.testing.assert_array_equal(got.trace, expected.trace)   # the same run, bit for bit
+        contour_keys = ("contour_error_um", "max_contour_error_um")
+        assert {k: v for k, v in got.metrics.items() if k not in contour_keys} == \
+            {k: v for k, v in expected.metrics.items() if k not in contour_keys}
+        # the programmed path's distance (PathDistanceIndex) is the contour's to rounding
+        for key in contour_keys:
+            assert got.metrics[key] == pytest.approx(expected.metrics[key], rel=1e-12)
 
 
 def test_the_contour_error_of_a_toolpath_is_the_distance_to_its_programmed_path(short_preset):

@@ -174,3 +174,23 @@ def test_every_sample_part_runs_on_the_batch_engine_with_every_law(part):
         assert case.metrics["max_contour_error_um"] == pytest.approx(
             float(toolpath.path.distance(actual).max()) * 1e6, rel=1e-12)
         assert np.isfinite(case.trace).all()
+
+
+# every law through the graph on a file toolpath: each sample part with one law in turn
+# (the slot above runs afsmc); the batch engine runs every part with every law above
+GRAPH_LAWS = [law for law in CONTROLLER_NAMES if law != "afsmc"]
+
+
+@pytest.mark.parametrize("index", range(len(SAMPLE_PARTS)), ids=lambda i: SAMPLE_PARTS[i].name)
+def test_every_sample_part_runs_through_the_graph_as_on_the_batch_engine(index, tmp_path):
+    part, law = SAMPLE_PARTS[index], GRAPH_LAWS[index % len(GRAPH_LAWS)]
+    preset = load_preset("reference")
+    summary = run_graph(RunOptions(preset=preset, contour="star", controller=law,
+                                   out=tmp_path / "run", rerun=None, progress=False,
+                                   toolpath=part))
+    assert summary["outcome"] == "finished", summary
+    batch = run_case(preset.with_toolpaths(part), part.stem, law)
+    np.testing.assert_array_equal(joint_positions(tmp_path / "run" / "bag"),
+                                  columns(batch.trace, "meas_x", "meas_y"))
+    for key in ("ATE_um", "contour_error_um", "max_contour_error_um", "TV_A_per_s"):
+        assert summary[key] == pytest.approx(batch.metrics[key], rel=1e-12)

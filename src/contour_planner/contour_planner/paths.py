@@ -10,9 +10,21 @@ contour's is its primitives as moves, each programmed at its group's cruise spee
 """
 from __future__ import annotations
 
+import numpy as np
+
 from contour_planner.approach import Travel
 from contour_planner.contours import Contour
 from contour_planner.toolpath import Move, ProgrammedPath, Toolpath, primitive_bounds
+
+
+def sampled(path: Contour | Toolpath, sample_time: float) -> np.ndarray:
+    """The reference (n+1, 6) of a contour or toolpath at t_k = k Ts, k = 0..n, n =
+    duration / Ts: what the planner streams and the batch engine runs. A toolpath planned
+    at this Ts gives its own table, exactly (a copy); anything else is ``sample``d."""
+    if isinstance(path, Toolpath) and path.sample_time == sample_time:
+        return path.table.copy()
+    samples = int(round(path.duration / sample_time)) + 1
+    return path.sample(np.arange(samples) * sample_time)
 
 
 def programmed_path(path: Contour | Toolpath) -> ProgrammedPath:

@@ -44,7 +44,7 @@ from contour_planner.approach import (ApproachError, approach_needed, measured_x
 from contour_planner.contours import APPROACH_CONTOUR, ContourError, one_size
 from contour_planner.parameters import (PLANNER_PARAMETERS, planner_approach_limits,
                                         planner_contour, planner_path, planner_travel)
-from contour_planner.paths import travel_problem
+from contour_planner.paths import sampled, travel_problem
 from contour_planner.toolpath import ToolpathError
 from stage_contract import cdr, topics
 from stage_contract.ros import LATEST_STATE_QOS, SETPOINT_QOS, declare_schema, spin_node
@@ -72,9 +72,9 @@ class Segment:
     def of_contour(cls, contour, start_tick: int, sample_time: float, shift=(0.0, 0.0)):
         """One contour scheduled from ``start_tick`` on, shifted by ``shift``."""
         shift = np.asarray(shift, dtype=float)
-        samples = int(round(contour.duration / sample_time))
         # the whole reference at once (vectorised), the same samples the batch engine uses
-        table = contour.sample(np.arange(samples + 1) * sample_time)
+        # (a toolpath's own table)
+        table = sampled(contour, sample_time)
         table[:, 0:2] += shift
         return cls(contour.name, table, start_tick, contour.end + shift)
 

@@ -32,6 +32,7 @@ from afsmc_controller.controller import (CONTROLLER_NAMES, ControllerParams, con
                                          initial_adaptive_state)
 from afsmc_controller.estimator import initial_estimator_state
 from contour_planner.contours import CONTOUR_NAMES, Contour
+from contour_planner.paths import sampled
 from xy_stage_analysis.metrics import tracking_metrics
 from xy_stage_sim.plant import (I, V, X, AxisPlant, SENSOR_SIZE, initial_state, measure,
                                 saturate, step_two_axes)
@@ -159,9 +160,9 @@ def simulate_loop(loop: ClosedLoop, reference: np.ndarray) -> np.ndarray:
 
 
 def sampled_reference(contour: Contour, sample_time: float) -> np.ndarray:
-    """The reference (n+1, 6) of ``contour`` at t_k = k Ts, k = 0..n, n = duration / Ts."""
-    samples = int(round(contour.duration / sample_time)) + 1
-    return contour.sample(np.arange(samples) * sample_time)
+    """The reference (n+1, 6) of ``contour`` (or of a toolpath: its table) at t_k = k Ts,
+    k = 0..n, n = duration / Ts (``paths.sampled``, as the planner streams it)."""
+    return sampled(contour, sample_time)
 
 
 def trace_metrics(trace: np.ndarray, sample_time: float, contour=None) -> dict:

@@ -49,6 +49,7 @@ from afsmc_controller.controller import LAW
 from afsmc_controller.parameters import CONTROLLER_PARAMETERS
 from contour_planner.contours import APPROACH_CONTOUR, Arc
 from contour_planner.parameters import PLANNER_PARAMETERS, planner_contour, planner_toolpath
+from contour_planner.paths import sampled
 from stage_contract import topics
 from xy_stage_analysis.bag import BagError, typestore
 from xy_stage_analysis.files import write_bytes_atomic
@@ -234,9 +235,8 @@ def xy_box(points_mm: np.ndarray) -> tuple[float, float, float, float] | None:
 
 
 def reference_path(contour, sample_time: float) -> np.ndarray:
-    """The contour as the planner samples it (every Ts) [m], (n, 2)."""
-    samples = int(round(contour.duration / sample_time)) + 1
-    return contour.sample(np.arange(samples) * sample_time)[:, :2]
+    """The contour (or toolpath) as the planner samples it (every Ts) [m], (n, 2)."""
+    return sampled(contour, sample_time)[:, :2]
 
 
 # ------------------------------------------------------------------ blueprint
