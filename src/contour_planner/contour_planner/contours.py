@@ -148,6 +148,13 @@ class Contour:
     def primitives(self) -> tuple[Primitive, ...]:
         return tuple(p for g in self.groups for p in g)
 
+    @property
+    def cruise_speeds(self) -> np.ndarray:
+        """V_c = L_g / (T_g - T_r) of each group [m/s] (``feed_profile``)."""
+        durations = self.group_durations
+        ramps = np.minimum(self.ramp_time, durations / 3.0)
+        return self.group_lengths / (durations - ramps)
+
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Reference at times ``t`` [s]: array (len(t), 6) of x, y, vx, vy, ax, ay (SI)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
