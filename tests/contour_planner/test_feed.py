@@ -15,7 +15,9 @@ from contour_planner.toolpath import FeedLimits, Move, ProgrammedPath, ToolpathE
 from contour_planner.toolpath_files import read_path
 
 TS = 0.001
-LIMITS = FeedLimits()            # V 0.05, A 0.5, J 50 per axis, tolerance 10 um
+# a fast stage (not the defaults, which may change): V 0.05, A 0.5, J 50 per axis, 10 um
+LIMITS = FeedLimits(velocity=(0.05, 0.05), acceleration=(0.5, 0.5), jerk=(50.0, 50.0),
+                    corner_tolerance=1e-5)
 
 
 def polyline(points, feed=0.03, name="poly"):

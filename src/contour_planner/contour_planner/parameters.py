@@ -27,9 +27,10 @@ PLANNER_PARAMETERS = {
     **{f"feed_{quantity}_{axis}": dict(default=default, range=limits,
                                        description=f"{quantity} limit of axis {axis} of a "
                                                    f"toolpath's reference [{unit}]")
-       for quantity, default, limits, unit in (("velocity", 0.03, (1e-6, 1.0), "m/s"),
-                                               ("acceleration", 0.5, (1e-6, 100.0), "m/s^2"),
-                                               ("jerk", 50.0, (1e-6, 1e6), "m/s^3"))
+       for quantity, default, limits, unit in (
+           ("velocity", FeedLimits().velocity[0], (1e-6, 1.0), "m/s"),
+           ("acceleration", FeedLimits().acceleration[0], (1e-6, 100.0), "m/s^2"),
+           ("jerk", FeedLimits().jerk[0], (1e-6, 1e6), "m/s^3"))
        for axis in "xy"},
     "corner_tolerance": dict(default=1e-5, range=(1e-9, 1e-2),
                              description="how far a toolpath's reference may leave the "

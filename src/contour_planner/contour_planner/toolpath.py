@@ -56,9 +56,11 @@ class FeedLimits:
     ``default_feed`` [m/s]: the feed of a drawing's moves (DXF and SVG program none; a
     G-code file must program F before its first feed move)."""
 
-    velocity: tuple[float, float] = (0.05, 0.05)
-    acceleration: tuple[float, float] = (0.5, 0.5)
-    jerk: tuple[float, float] = (50.0, 50.0)
+    # the defaults: what the reference preset's laws track about as well as the Table 1
+    # contours (docs/cli.md, "Toolpaths"); the approach's speed and jerk
+    velocity: tuple[float, float] = (0.02, 0.02)
+    acceleration: tuple[float, float] = (0.1, 0.1)
+    jerk: tuple[float, float] = (5.0, 5.0)
     corner_tolerance: float = 1e-5
     default_feed: float = 0.02
 

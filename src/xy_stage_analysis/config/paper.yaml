@@ -49,12 +49,12 @@
     # a toolpath instead of the contour (docs/cli.md, "Toolpaths"): '' streams the contour;
     # else a G-code, DXF or SVG file, in the stage's frame [m], planned under these limits
     toolpath: ""
-    feed_velocity_x: 0.03           # per axis [m/s]: 1.5 x the reference contours' ~20 mm/s
-    feed_velocity_y: 0.03
-    feed_acceleration_x: 0.5        # per axis [m/s^2]: with 0.03 m/s, (M a + B v + F_L + F_S)/Kt ~ 5 A of 10 A
-    feed_acceleration_y: 0.5
-    feed_jerk_x: 50.0               # per axis [m/s^3]: 10 ms to full acceleration
-    feed_jerk_y: 50.0
+    feed_velocity_x: 0.02           # per axis [m/s]: the reference contours' ~20 mm/s (rapids too)
+    feed_velocity_y: 0.02
+    feed_acceleration_x: 0.1        # per axis [m/s^2]: the contours' ramps reach ~0.08
+    feed_acceleration_y: 0.1
+    feed_jerk_x: 5.0                # per axis [m/s^3]: 20 ms to full acceleration (the approach's)
+    feed_jerk_y: 5.0
     corner_tolerance: 1.0e-5        # the reference may cut a corner by 10 um instead of stopping
     default_feed: 0.02              # [m/s]: a move whose file programs no feed (DXF, SVG)
     chord_tolerance: 1.0e-6         # splines and Beziers as lines and arcs within 1 um
