@@ -16,16 +16,8 @@ from stage_contract.ros import SETPOINT_QOS, STATE_QOS
 from stage_interfaces.msg import ContourSetpoint
 
 from support.ros_harness import Harness
+from support.toolpaths import SLOT_GCODE
 
-# a slot of 2 mm: a line, a half circle, a line back, a rapid home (mm, mm/min)
-SLOT_GCODE = """G21 G90
-G0 X0 Y0
-G1 X2 Y0 F300
-G3 X2 Y2 I0 J1
-G1 X0 Y2
-G0 X0 Y0
-M2
-"""
 
 
 TS_NS = 1_000_000

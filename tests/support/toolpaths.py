@@ -9,6 +9,16 @@ from contour_planner.paths import programmed_path
 from contour_planner.toolpath import Move, ProgrammedPath, Toolpath
 
 
+# a slot of 2 mm: a line, a half circle, a line back, a rapid home (mm, mm/min)
+SLOT_GCODE = """G21 G90
+G0 X0 Y0
+G1 X2 Y0 F300
+G3 X2 Y2 I0 J1
+G1 X0 Y2
+G0 X0 Y0
+M2
+"""
+
 def toolpath_of(path: ProgrammedPath, duration: float, sample_time: float = 0.001,
                 ramp_time: float = 0.1) -> Toolpath:
     """``path`` as a Toolpath whose reference runs each move rest to rest in a time

@@ -19,19 +19,11 @@ from xy_stage_analysis.presets import config_directories, load_preset
 from xy_stage_analysis.runs import load_run
 from xy_stage_bringup.cli import main
 from xy_stage_bringup.graph import RunError, RunOptions, run_graph
+from contour_planner.toolpath import TOOLPATH_SUFFIXES
+from support.toolpaths import SLOT_GCODE
 
-# a slot of 2 mm: a line, a half circle, a line back, a rapid home (mm, mm/min)
-SLOT_GCODE = """G21 G90
-G0 X0 Y0
-G1 X2 Y0 F300
-G3 X2 Y2 I0 J1
-G1 X0 Y2
-G0 X0 Y0
-M2
-"""
 SAMPLE_PARTS = sorted(p for d in config_directories() for p in (d / "toolpaths").glob("*")
-                      if p.is_file() and p.suffix.lower() in (".nc", ".ngc", ".gcode", ".tap",
-                                                              ".cnc", ".dxf", ".svg"))
+                      if p.is_file() and p.suffix.lower() in TOOLPATH_SUFFIXES)
 
 
 @pytest.fixture(scope="module")
