@@ -10,39 +10,11 @@ from contour_planner.parameters import PLANNER_PARAMETERS, planner_toolpath
 from contour_planner.planner_node import PlannerNode
 from stage_contract.schema import defaults
 
-from sensor_msgs.msg import JointState
-from stage_contract import topics
-from stage_contract.ros import SETPOINT_QOS, STATE_QOS
-from stage_interfaces.msg import ContourSetpoint
 
+from support.planner_stream import stream
 from support.ros_harness import Harness
 from support.toolpaths import SLOT_GCODE
 
-
-
-TS_NS = 1_000_000
-
-
-def stream(h: Harness, overrides: dict, position):
-    """Start a planner, send it states at rest at ``position`` (tick 0, then every 200
-    ticks) and return every setpoint it streamed, by tick (until the last one)."""
-    planner = h.add(PlannerNode, overrides)
-    stage = h.node("fake_stage")
-    pub = stage.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
-    got: dict[int, ContourSetpoint] = {}
-    stage.create_subscription(ContourSetpoint, topics.SETPOINT,
-                              lambda m: got.__setitem__(int(m.tick), m), SETPOINT_QOS)
-    assert h.spin_until(lambda: pub.get_subscription_count() > 0
-                        and planner.pub.get_subscription_count() > 0)
-    tick = 0
-    while not any(m.last for m in got.values()):
-        msg = JointState(name=["x", "y"], position=list(position), velocity=[0.0, 0.0])
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(tick * TS_NS, 1_000_000_000)
-        pub.publish(msg)
-        assert h.spin_until(lambda: any(m.last for m in got.values()) or (tick + 200) in got,
-                            timeout=2.0)
-        tick += 200
-    return got
 
 
 @pytest.fixture
@@ -63,7 +35,7 @@ def test_the_planner_streams_the_planned_toolpath_under_its_name(harness, tmp_pa
     overrides = {"toolpath": str(file)}
     toolpath = planner_toolpath({**defaults(PLANNER_PARAMETERS), **overrides})
     n = toolpath.table.shape[0] - 1
-    got = stream(harness, overrides, (0.0, 0.0))
+    _, got = stream(harness, overrides, (0.0, 0.0))
     assert sorted(got) == list(range(n + 1))
     assert {m.contour for m in got.values()} == {"slot"}
     recorded = np.array([[got[k].x, got[k].y, got[k].vx, got[k].vy, got[k].ax, got[k].ay]
