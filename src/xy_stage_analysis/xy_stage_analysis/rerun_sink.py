@@ -479,7 +479,7 @@ class RerunSink:
         """The live sink of a graph run (``graph.RunOptions``): its contour, Ts, joints,
         controller and mode decide what is drawn."""
         preset = opts.preset
-        toolpath = getattr(opts, "toolpath", None)
+        toolpath = opts.toolpath
         contour = (preset.with_toolpaths(toolpath).contour(toolpath_name(toolpath))
                    if toolpath is not None else preset.contour(opts.contour))
         path = reference_path(contour, preset.sample_time)
