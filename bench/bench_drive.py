@@ -39,6 +39,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_graph import deadline_loop_baseline  # noqa: E402
 
+from stage_contract.runtime import DEFAULT_RT_PRIORITY, realtime_thread  # noqa: E402
 from xy_stage_bringup.ros_env import isolate  # noqa: E402
 from contour_planner.contours import CONTOUR_NAMES  # noqa: E402
 
@@ -49,11 +50,13 @@ RTT_P50_US, RTT_P99_US, LATE_RATE, ATE_RATIO = 1000.0, 5000.0, 0.005, 1.25
 
 
 DRIVE_CPU: int | None = None      # --drive-cpu: the emulator's own CPU (None: shared)
+RT_PRIORITY = DEFAULT_RT_PRIORITY   # --rt-priority: of the graph's loop, the emulator and the floor
 
 
 def start_emulator(port: int, contour: str) -> subprocess.Popen:
     process = subprocess.Popen([sys.executable, "-m", "xy_stage_bringup.cli", "drive-emulator",
-                                "--port", str(port), "--contour", contour, "--duration", "120"],
+                                "--port", str(port), "--contour", contour, "--duration", "120",
+                                "--rt-priority", str(RT_PRIORITY)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if DRIVE_CPU is not None:
         os.sched_setaffinity(process.pid, {DRIVE_CPU})
@@ -77,7 +80,7 @@ def one_run(work: Path, contour: str, law: str, drive: str) -> dict:
         s = run_graph(RunOptions(preset=load_preset("reference"), contour=contour,
                                  controller=law, out=work / f"{contour}-{law}-{drive[:3]}",
                                  mode="realtime", rerun=None, progress=False, drive=drive,
-                                 drive_id="xy-emulator"))
+                                 drive_id="xy-emulator", rt_priority=RT_PRIORITY))
     finally:
         if emulator is not None:
             emulator.terminate()
@@ -99,7 +102,8 @@ def contour_matrix(work: Path, contours, laws) -> list[dict]:
     rows = []
     for contour in contours:
         for law in laws:
-            floor = deadline_loop_baseline(2.0)
+            with realtime_thread(RT_PRIORITY):      # as the graph's loop and the emulator
+                floor = deadline_loop_baseline(2.0)
             bridge = one_run(work, contour, law, "udp")
             sim = one_run(work, contour, law, "sim")
             rows.append({"contour": contour, "law": law, "floor": floor, "bridge": bridge,
@@ -300,9 +304,13 @@ def main() -> None:
     parser.add_argument("--json", default=None, help="write every number here too")
     parser.add_argument("--drive-cpu", type=int, default=None,
                         help="run the emulator on this CPU alone, the rest on the others")
+    parser.add_argument("--rt-priority", type=int, default=DEFAULT_RT_PRIORITY,
+                        help="SCHED_FIFO priority of the graph's loop, the emulator and the "
+                             "bare loop (default: the product's, 50; 0: normal scheduling)")
     args = parser.parse_args()
     isolate()
-    global DRIVE_CPU
+    global DRIVE_CPU, RT_PRIORITY
+    RT_PRIORITY = args.rt_priority
     if args.drive_cpu is not None:
         others = os.sched_getaffinity(0) - {args.drive_cpu}
         if args.drive_cpu not in os.sched_getaffinity(0) or not others:
@@ -315,7 +323,9 @@ def main() -> None:
     contours, laws = args.contours.split(","), args.laws.split(",")
     print(f"machine: {os.cpu_count()} cores (nproc), load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print("reference preset, product defaults, real time at 1 kHz, one process for the graph:")
+    print("reference preset, product defaults, real time at 1 kHz, one process for the graph; "
+          + (f"SCHED_FIFO {RT_PRIORITY}" if RT_PRIORITY else "normal scheduling")
+          + " for the graph's loop, the emulator and the bare loop:")
     work = Path(tempfile.mkdtemp(prefix="xystage-drive-bench-"))
     started = time.monotonic()
     try:

@@ -11,7 +11,9 @@ from the bag after a run and is not part of the loop), and reports:
      can give at most;
   3. real time in one process: tick rate, deadline misses, late/missing commands and the
      command latency, beside a bare Python 1 kHz loop on absolute deadlines (the floor of
-     what this machine's scheduler allows) measured in the same repeat.
+     what this machine's scheduler allows) measured in the same repeat, under the same
+     scheduling as the graph's loop (``--rt-priority``, the product's default SCHED_FIFO 50;
+     the ratio is taken to that loop), and once more at normal priority for reference.
 Absolute figures are printed too; they move with the machine's load, the ratios much less.
 """
 from __future__ import annotations
@@ -25,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from stage_contract.runtime import DEFAULT_RT_PRIORITY, realtime_thread
 from xy_stage_bringup.ros_env import isolate
 
 
@@ -55,6 +58,9 @@ def main() -> None:
     parser.add_argument("--controller", default="afsmc")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--floor-ticks", type=int, default=5000)
+    parser.add_argument("--rt-priority", type=int, default=DEFAULT_RT_PRIORITY,
+                        help="SCHED_FIFO priority of the real-time run and its bare loop "
+                             "(0: normal scheduling for both)")
     args = parser.parse_args()
     isolate()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -66,14 +72,16 @@ def main() -> None:
     preset = load_preset("reference")
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
     rows = {key: [] for key in ("F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
-                                "baseline")}
+                                "baseline", "baseline_normal")}
+    scheduling = {}
     outcomes: list[str] = []      # runs that did not finish: counted and said
 
     def project(mode: str, processes: bool, name: str) -> dict:
         out = work / f"{name}-{len(rows[name])}"
         summary = run_graph(RunOptions(preset=preset, contour=args.contour,
                                        controller=args.controller, out=out, mode=mode,
-                                       processes=processes, rerun=None, progress=False))
+                                       processes=processes, rerun=None, progress=False,
+                                       rt_priority=args.rt_priority))
         shutil.rmtree(out, ignore_errors=True)
         if summary["outcome"] != "finished":
             if mode == "realtime" and "realtime" not in summary:
@@ -92,7 +100,9 @@ def main() -> None:
             rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
             s = project("lockstep", True, "processes")
             rows["processes"].append(s["wall_time_s"] / s["ticks"] * 1e6 if s else None)
-            rows["baseline"].append(deadline_loop_baseline())
+            rows["baseline_normal"].append(deadline_loop_baseline())
+            with realtime_thread(args.rt_priority) as scheduling:
+                rows["baseline"].append(deadline_loop_baseline())
             rows["realtime"].append(project("realtime", False, "realtime")["realtime"])
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -119,6 +129,10 @@ def main() -> None:
           f"{med(rows['F0']):.0f} | {med(rows['F0raw']):.0f} | {med(raw):.2f} (" +
           ", ".join(f"{r:.2f}" for r in raw) + f") | {1e3 / med(rows['F0raw']):.2f} |")
     print()
+    policy = (f"{scheduling['policy']} {scheduling['priority']}" if scheduling else "-") + (
+        f" (SCHED_FIFO refused: {scheduling['refused']})" if scheduling.get("refused") else "")
+    print(f"real time: the project's loop and the bare loop under {policy}")
+    print()
     print("| real time, one process | bare 1 kHz loop | project | project / loop |")
     print("|---|---:|---:|---:|")
     miss_loop = [b["deadline_miss_rate"] for b in rows["baseline"]]
@@ -135,6 +149,11 @@ def main() -> None:
               + "; ".join(outcomes) + " | - |")
     print(f"| wake-up lateness p50 / p99 [us] | {med(b['wake_p50_us'] for b in rows['baseline']):.0f}"
           f" / {med(b['wake_p99_us'] for b in rows['baseline']):.0f} | - | - |")
+    normal = rows["baseline_normal"]
+    print(f"| the bare loop at normal priority: misses [%], wake-up p50 / p99 [us] | "
+          f"{100 * med(b['deadline_miss_rate'] for b in normal):.3f}, "
+          f"{med(b['wake_p50_us'] for b in normal):.0f} / {med(b['wake_p99_us'] for b in normal):.0f}"
+          " | - | - |")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import pytest
 
 from afsmc_controller.controller import CONTROLLER_NAMES
 from stage_contract import topics
+from stage_contract.runtime import DEFAULT_RT_PRIORITY, thread_scheduling
 from xy_stage_analysis.bag import read_messages, recorded_topics
 from xy_stage_analysis.batch import COLUMNS, columns, run_case
 from xy_stage_analysis.metrics import tracking_metrics
@@ -235,6 +236,16 @@ def test_realtime_run_reports_timing(short_preset, tmp_path):
     assert rt["latency_p50_us"] is not None and rt["latency_p50_us"] > 0
     assert summary["max_error_um"] < 5000.0           # it tracks, if less well than lockstep
     assert_one_wall_clock_time_base(tmp_path / "rt" / "bag")
+    # the loop ran under SCHED_FIFO 50 (or says why not), and this thread is normal again
+    scheduling = summary["scheduling"]
+    assert scheduling["requested_priority"] == DEFAULT_RT_PRIORITY
+    if scheduling["refused"]:
+        assert scheduling["policy"] == "SCHED_OTHER" and not scheduling["set"]
+    else:
+        assert scheduling == {"policy": "SCHED_FIFO", "priority": DEFAULT_RT_PRIORITY,
+                              "requested_priority": DEFAULT_RT_PRIORITY, "refused": "",
+                              "set": True}
+    assert thread_scheduling()["policy"] == "SCHED_OTHER"
 
 
 

@@ -1,5 +1,6 @@
 """``--key-file`` on drive-emulator, run and conformance, and where the emulator may bind:
 bad input is one line and exit 2 before anything starts."""
+import json
 import os
 
 import pytest
@@ -112,7 +113,7 @@ def test_the_emulator_warns_on_any_non_loopback_bind_even_with_a_key(key_file, c
 def test_loopback_binds_need_no_key_and_no_warning(host, capsys):
     assert main(["drive-emulator", "--port", "0", "--host", host, "--duration", "0.05"]) == 0
     err = capsys.readouterr().err
-    assert "warning" not in err and "the loopback key" in err
+    assert "binds beyond loopback" not in err and "the loopback key" in err
 
 
 def test_the_emulator_uses_its_key(key_file):
@@ -122,3 +123,17 @@ def test_the_emulator_uses_its_key(key_file):
         assert emu.sessions.key == auth.load_key(key_file) != auth.LOOPBACK_KEY
     finally:
         emu.close()
+
+
+def test_the_emulator_ticks_under_sched_fifo_and_says_so(capsys):
+    """Its loop runs as a drive's firmware would (SCHED_FIFO, --rt-priority, default 50);
+    the statistics it prints at the end say what it ran under."""
+    assert main(["drive-emulator", "--port", "0", "--duration", "0.05", "--rt-priority", "42"]) == 0
+    captured = capsys.readouterr()
+    scheduling = json.loads(captured.out)["scheduling"]
+    if scheduling["refused"]:
+        assert "real-time scheduling refused" in captured.err
+        assert scheduling["policy"] == "SCHED_OTHER"
+    else:
+        assert (scheduling["policy"], scheduling["priority"]) == ("SCHED_FIFO", 42)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER          # undone after the loop

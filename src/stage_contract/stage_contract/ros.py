@@ -19,6 +19,7 @@ from rclpy.task import Future
 
 from stage_contract import topics
 from stage_contract.runtime import freeze_heap  # noqa: F401  (re-exported: the nodes' name)
+from stage_contract.runtime import enter_realtime, rt_priority_from_env
 from stage_contract.schema import check_value
 
 
@@ -178,6 +179,7 @@ def spin_node(node_class, args=None) -> None:
     refused = None
     try:
         try:
+            priority = rt_priority_from_env()
             node = node_class()
         except (ValueError, ParameterException) as exc:
             refused = f"{Path(sys.argv[0]).name}: {exc}"
@@ -185,6 +187,8 @@ def spin_node(node_class, args=None) -> None:
         executor = EventsExecutor()
         executor.add_node(node)
         freeze_heap()
+        # a real-time graph's node processes: SCHED_FIFO like its launcher (XYSTAGE_RT_PRIORITY)
+        enter_realtime(priority, node.get_logger().warning)
         while rclpy.ok() and not stopping:
             spin_for(executor, [node], 0.05)
     except KeyboardInterrupt:

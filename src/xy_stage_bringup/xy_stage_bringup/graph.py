@@ -38,7 +38,8 @@ from std_srvs.srv import SetBool
 from contour_planner.approach import ApproachError, approach_needed, plan_approach
 from contour_planner.parameters import file_digest, planner_approach_limits, planner_travel
 from stage_contract import topics
-from stage_contract.runtime import freeze_heap
+from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV, enter_realtime,
+                                    freeze_heap, set_thread_normal)
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.batch import trace_metrics
@@ -121,6 +122,7 @@ class RunOptions:
     start: tuple[float, float] | None = None    # the simulated stage's position at tick 0 [m]
     #   (None: the contour's start); the planner approaches the contour's start from there
     toolpath: Path | None = None     # a G-code, DXF or SVG file to run instead of ``contour``
+    rt_priority: int = DEFAULT_RT_PRIORITY   # realtime: SCHED_FIFO priority of the loop (0: off)
 
     @property
     def path_name(self) -> str:
@@ -323,7 +325,10 @@ class Graph:
                 module = self.drive.module
             command = [sys.executable, "-m", "xy_stage_bringup.node_process", str(os.getpid()),
                        module, *self.context_args, *extra]
-            self.children[name] = subprocess.Popen(command, env=os.environ.copy())
+            env = os.environ.copy()
+            if self.opts.mode == "realtime":        # each node's spinning thread (spin_node)
+                env[RT_PRIORITY_ENV] = str(self.opts.rt_priority)
+            self.children[name] = subprocess.Popen(command, env=env)
 
     def on_diagnostics(self, msg) -> None:
         for status in msg.status:
@@ -566,6 +571,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     outcome, reason = "finished", ""
     wall, realtime, fault, counts = 0.0, None, "", {}
     fault_tick = disabled_tick = None
+    scheduling, fifo = None, False
     try:
         if opts.rerun and opts.rerun != "file":
             # live to a viewer: stream during the run (an .rrd file is written from the bag
@@ -584,6 +590,11 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         sink = None                                  # the recorder closes it
         graph.wait_connected(timeout=CONNECT_TIMEOUT)
         freeze_heap()                  # no full garbage collection of the start-up heap mid-run
+        if opts.mode == "realtime":
+            # this thread spins the graph (one process) or the launcher: SCHED_FIFO for the
+            # run, as ros2_control's controller manager runs its loop, on any kernel
+            scheduling = enter_realtime(opts.rt_priority, warn)
+            fifo = scheduling["set"]
         graph.enable()
         if graph.deferred:
             graph.start_planner()
@@ -639,6 +650,9 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             graph.spin(0.02)
             if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
                 break
+        if fifo:
+            set_thread_normal()        # the summary, metrics and .rrd: normal work
+            fifo = False
         realtime = dict(graph.report.statistics) if opts.mode == "realtime" else None
         if graph.fault and not fault:
             fault = graph.fault
@@ -662,6 +676,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     except OSError as exc:                           # the bag could not be created, ...
         outcome, reason = "failed", write_failure(exc, prefer_path=True)
     finally:
+        if fifo:
+            set_thread_normal()
         shutdown_problem = ""
         if graph is not None:
             try:
@@ -708,6 +724,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             summary["rtf"] = summary["ticks"] * opts.preset.sample_time / wall
     if realtime is not None:
         summary["realtime"] = realtime
+    if scheduling is not None:
+        summary["scheduling"] = scheduling
     if rrd is not None:
         summary["rrd_skipped"] = "not written: the run stopped while it was being written"
     _write_summary(out, summary, interrupted)
@@ -720,6 +738,10 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             del summary["rrd_skipped"]
         _write_summary(out, summary, interrupted)
     return summary
+
+
+def warn(text: str) -> None:
+    print(f"xystage: warning: {text}", file=sys.stderr, flush=True)
 
 
 def _write_rrd(bag_path: Path, rrd: Path, name: str, summary: dict, interrupted: list) -> str:

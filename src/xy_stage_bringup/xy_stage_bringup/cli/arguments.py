@@ -58,6 +58,20 @@ def port(text: str) -> int:
     return int(text)
 
 
+def rt_priority(text: str) -> int:
+    """A SCHED_FIFO priority for a real-time loop: 1-99, or 0 for normal scheduling."""
+    if not text.strip().isdigit() or not 0 <= int(text) <= 99:
+        raise argparse.ArgumentTypeError(
+            f"expected a real-time priority 1-99 (0: normal scheduling), got {text!r}")
+    return int(text)
+
+
+RT_PRIORITY_HELP = ("SCHED_FIFO priority of the 1 kHz loop's thread, 1-99 (default {default}, "
+                    "as ros2_control's controller manager; 0: normal scheduling); refused "
+                    "without CAP_SYS_NICE or an rtprio limit: then a warning and normal "
+                    "scheduling")
+
+
 def drive_id(text: str) -> str:
     """A drive_id as the drive protocol carries it: 1-16 printable ASCII characters."""
     if not 1 <= len(text) <= DRIVE_ID_BYTES or not all(" " <= c <= "~" for c in text):

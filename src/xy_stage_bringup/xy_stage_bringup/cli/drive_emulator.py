@@ -14,7 +14,8 @@ import sys
 
 from contour_planner.contours import CONTOUR_NAMES
 from xy_stage_analysis.presets import load_preset
-from xy_stage_bringup.cli.arguments import drive_id, port, seconds
+from stage_contract.runtime import DEFAULT_RT_PRIORITY, realtime_thread
+from xy_stage_bringup.cli.arguments import RT_PRIORITY_HELP, drive_id, port, rt_priority, seconds
 from xy_stage_bringup.cli.drive_key import key_file_problem
 from xy_stage_drive import auth
 from xy_stage_drive.emulator import DriveEmulator
@@ -40,6 +41,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--command-timeout", type=seconds(0.0, 3600.0), default=0.2,
                         help="disable itself after this long without a valid command "
                              "(0 < S <= 3600) [s]")
+    parser.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY,
+                        help=RT_PRIORITY_HELP.format(default=DEFAULT_RT_PRIORITY))
     parser.add_argument("--duration", type=seconds(0.0), default=None,
                         help="stop after this long, finite and > 0 [s] (default: until "
                              "Ctrl-C or SIGTERM)")
@@ -55,6 +58,10 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
     except OSError:
         return False                   # not resolvable: the bind will say so
+
+
+def warn(text: str) -> None:
+    print(f"xystage: warning: {text}", file=sys.stderr, flush=True)
 
 
 def run(args) -> int:
@@ -95,8 +102,10 @@ def run(args) -> int:
           f"{'key file ' + args.key_file if args.key_file else 'the loopback key'})",
           file=sys.stderr, flush=True)
     try:
-        stats = emulator.run(args.duration, stop=lambda: bool(stopping))
+        with realtime_thread(args.rt_priority, warn) as scheduling:
+            stats = emulator.run(args.duration, stop=lambda: bool(stopping))
     finally:
         emulator.close()
+    stats["scheduling"] = scheduling
     print(json.dumps(stats, indent=2))
     return 0

@@ -13,7 +13,9 @@ from xy_stage_analysis.metrics import summary_text
 from xy_stage_analysis.outputs import RUNS_FOLDER, OutputError, check_new_folder, dated_folder
 from xy_stage_analysis.presets import load_preset
 from xy_stage_bringup import graph
-from xy_stage_bringup.cli.arguments import drive, drive_id, new_run_folder, toolpath_file
+from stage_contract.runtime import DEFAULT_RT_PRIORITY
+from xy_stage_bringup.cli.arguments import (RT_PRIORITY_HELP, drive, drive_id, new_run_folder,
+                                           rt_priority, toolpath_file)
 from xy_stage_bringup.cli.drive_key import key_file_problem
 from xy_stage_bringup.ros_env import DomainError, domain_id_arg, isolate, requested_domain
 
@@ -113,6 +115,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--drive-timeout", type=drive_timeout, default=None,
                         help="the bridge's watchdogs (silent drive, silent controllers), "
                              "0.001..10 [s] (default 0.2)")
+    parser.add_argument("--rt-priority", type=rt_priority, default=DEFAULT_RT_PRIORITY,
+                        help=RT_PRIORITY_HELP.format(default=DEFAULT_RT_PRIORITY)
+                        + "; --mode realtime only")
     parser.add_argument("--key-file", default=None,
                         help="the drive's secret key file for the bridge (mode 0600, "
                              "`xystage drive-key`; default: the well-known loopback key)")
@@ -187,7 +192,7 @@ def run(args) -> int:
             mode=args.mode, processes=args.processes, rerun=rerun, timeout=args.timeout,
             drive=args.drive, drive_id=args.drive_id or "",
             drive_timeout=0.2 if args.drive_timeout is None else args.drive_timeout,
-            start=args.start, toolpath=args.toolpath,
+            start=args.start, toolpath=args.toolpath, rt_priority=args.rt_priority,
             key_file=str(Path(args.key_file).absolute()) if args.key_file else ""))
     except graph.OutputError as exc:
         print(f"xystage: error: {exc}", file=sys.stderr)
