@@ -1,24 +1,36 @@
-"""The bag writer: rosbags' ``Writer`` against the project's ``BagWriter``, per message.
+"""The bag writer: rosbags' ``Writer`` against the project's ``BagWriter``, per message
+and per chunk close.
 
-    .venv/bin/python bench/bench_bag_writer.py [--ticks 20000] [--repeats 3]
+    .venv/bin/python bench/bench_bag_writer.py [--ticks 20000] [--close-every 100]
+        [--against REV] [--no-rosbags]
 
-Each run writes ``ticks`` ticks of the project's seven messages per tick (/clock,
+Each writer writes ``ticks`` ticks of the project's seven messages per tick (/clock,
 /joint_states, /setpoint, /x|y/command, /x|y/controller_state: the same types, QoS and
-CDR sizes as a run's, serialised once with the project's typestore) into a fresh MCAP bag,
-timing every ``write`` call. The two writers run interleaved (A B A B ...), so both see
-the same machine load; the table gives the medians over the repeats of the mean per
-message, of the 99.9th percentile and of the worst single write (a chunk close), the
-worst write of all repeats, and the number of chunks. Compare the two rows of one run, not
-runs of different machines.
+CDR sizes as a run's, serialised once with the project's typestore) into a fresh MCAP bag
+of its own, timing every ``write`` call. ``BagWriter`` closes its chunks as the recorder
+does (``defer_chunk_close``, ``close_full_chunk()`` every ``close-every`` ticks, timed on
+its own; 0: inside ``write`` at CHUNK_BYTES); rosbags' ``Writer`` closes its 1 MiB chunks
+inside ``write`` (``--no-rosbags`` leaves it out: it takes most of the time).
+``--against REV`` (repeatable) adds the ``BagWriter`` of bag_writer.py at git revision REV
+(or of a bag_writer.py file), to compare a change with what it changes.
+
+The writers take turns every ``close-every`` ticks (A B C, B C A, ...; 100 ticks if 0), so
+all see the same machine load, which on a shared machine changes within a second. The
+table gives the mean per message (chunk closes included), the p50, p90 and worst of the
+writes that closed no chunk, and the p50, p90 and worst of the chunk closes (a
+``close_full_chunk()`` that closed one, or a ``write`` that did). Each timed call includes
+the clock's own cost (two ``perf_counter_ns``, ~0.1-0.3 us). Compare the rows of one run,
+not runs of different machines.
 """
 from __future__ import annotations
 
 import argparse
 import os
-import statistics
+import subprocess
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +40,21 @@ from stage_contract import topics
 from xy_stage_analysis.bag import bag_qos, typestore
 from xy_stage_analysis.bag_writer import BagWriter
 
-WRITERS = {"rosbags Writer": Writer, "BagWriter": BagWriter}
+REPO = Path(__file__).resolve().parents[1]
+BAG_WRITER_SOURCE = "src/xy_stage_analysis/xy_stage_analysis/bag_writer.py"
+
+
+def bag_writer_at(revision: str) -> type:
+    """``BagWriter`` of bag_writer.py at a git revision of this repository (or of a file),
+    loaded as a module of its own next to the current one."""
+    if Path(revision).is_file():
+        source = Path(revision).read_text()
+    else:
+        source = subprocess.run(["git", "show", f"{revision}:{BAG_WRITER_SOURCE}"], cwd=REPO,
+                                capture_output=True, text=True, check=True).stdout
+    module = types.ModuleType(f"bag_writer_at_{Path(revision).name}")
+    exec(compile(source, f"bag_writer.py@{revision}", "exec"), module.__dict__)
+    return module.BagWriter
 
 
 def project_messages() -> list[tuple[str, str, bytes]]:
@@ -56,59 +82,107 @@ def project_messages() -> list[tuple[str, str, bytes]]:
             for topic, msg in messages.items()]
 
 
-def write_run(writer_class, folder: Path, ticks: int, messages) -> dict:
-    """Write ``ticks`` ticks; the time of every write call [ns], and the bag's chunk count."""
-    store = typestore()
-    writer = writer_class(folder / "bag", version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.open()
-    plan = [(writer.add_connection(topic, msgtype, typestore=store,
-                                   offered_qos_profiles=[bag_qos(topic)]), data)
-            for topic, msgtype, data in messages]
-    durations = np.empty(ticks * len(plan), dtype=np.int64)
-    clock = time.perf_counter_ns
-    write = writer.write
-    i = 0
-    for tick in range(ticks):
-        timestamp = tick * 1_000_000
-        for connection, data in plan:
+class Run:
+    """One writer's bag: its connections, the times of its writes and chunk closes [ns]
+    (in arrays made at the start: the bench allocates nothing the garbage collector
+    tracks while it writes, so a collection that comes is the writer's)."""
+
+    def __init__(self, writer_class, folder: Path, messages, close_every: int, ticks: int):
+        store = typestore()
+        self.writer = writer_class(folder / "bag", version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.deferred = close_every > 0 and hasattr(self.writer, "close_full_chunk")
+        self.writer.storage.defer_chunk_close = self.deferred
+        self.plan = [(self.writer.add_connection(topic, msgtype, typestore=store,
+                                                 offered_qos_profiles=[bag_qos(topic)]), data)
+                     for topic, msgtype, data in messages]
+        calls = ticks * len(self.plan) + ticks       # the writes, and at most one close a tick
+        self.durations = np.zeros(calls, dtype=np.int64)
+        self.closed = np.zeros(calls, dtype=bool)    # the call closed a chunk
+        self.is_write = np.zeros(calls, dtype=bool)
+        self.calls = 0
+
+    def write_ticks(self, ticks: range) -> None:
+        """The messages of ``ticks``, each write timed, then (deferred) ``close_full_chunk``."""
+        clock = time.perf_counter_ns
+        write, chunks = self.writer.write, self.writer.storage.chunks
+        durations, closed, is_write = self.durations, self.closed, self.is_write
+        i = self.calls
+        for tick in ticks:
+            timestamp = tick * 1_000_000
+            for connection, data in self.plan:
+                count = len(chunks)
+                start = clock()
+                write(connection, timestamp, data)
+                durations[i] = clock() - start
+                closed[i] = len(chunks) > count
+                is_write[i] = True
+                i += 1
+        if self.deferred:
+            count = len(chunks)
             start = clock()
-            write(connection, timestamp, data)
+            self.writer.close_full_chunk()
             durations[i] = clock() - start
+            closed[i] = len(chunks) > count
             i += 1
-    chunks = len(writer.storage.chunks) + (writer.storage.chunk.bio.tell() > 0)
-    writer.close()
-    return {"mean_us": durations.mean() / 1e3,
-            "p999_us": np.percentile(durations, 99.9) / 1e3,
-            "worst_us": durations.max() / 1e3, "chunks": chunks}
+        self.calls = i
+
+    def finish(self) -> dict:
+        """Close the bag; statistics of the writes and closes [us] and the chunk count."""
+        storage = self.writer.storage
+        chunk_count = len(storage.chunks) + (storage.chunk.bio.tell() > 0)
+        self.writer.close()
+        durations = self.durations[:self.calls] / 1e3
+        closed, is_write = self.closed[:self.calls], self.is_write[:self.calls]
+        writes, closes = durations[is_write & ~closed], durations[closed]
+        return {"mean": durations.sum() / is_write.sum(),
+                "write p50": np.percentile(writes, 50), "write p90": np.percentile(writes, 90),
+                "write max": writes.max(),
+                "close p50": np.percentile(closes, 50), "close p90": np.percentile(closes, 90),
+                "close max": closes.max(), "closes": len(closes), "chunks": chunk_count}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=20000)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--close-every", type=int, default=100,
+                        help="ticks between BagWriter's close_full_chunk() (0: in write)")
+    parser.add_argument("--against", metavar="REV", action="append", default=[],
+                        help="also BagWriter of bag_writer.py at this git revision (or file);"
+                             " may be given more than once")
+    parser.add_argument("--no-rosbags", action="store_true",
+                        help="without rosbags' Writer (its 1 MiB chunks take the most time)")
     args = parser.parse_args()
+    writers = {"BagWriter": BagWriter} if args.no_rosbags \
+        else {"rosbags Writer": Writer, "BagWriter": BagWriter}
+    for revision in args.against:
+        writers[f"BagWriter@{Path(revision).name}"] = bag_writer_at(revision)
     messages = project_messages()
-    results = {name: [] for name in WRITERS}
+    block = args.close_every or 100
     with tempfile.TemporaryDirectory(prefix="xystage-bagwriter-") as work:
-        for repeat in range(args.repeats):
-            for name, writer_class in WRITERS.items():     # A B A B ...
-                folder = Path(work) / f"{repeat}-{writer_class.__name__}"
-                folder.mkdir()
-                results[name].append(write_run(writer_class, folder, args.ticks, messages))
+        runs = {}
+        for k, (name, writer_class) in enumerate(writers.items()):
+            (Path(work) / str(k)).mkdir()
+            runs[name] = Run(writer_class, Path(work) / str(k), messages, args.close_every,
+                             args.ticks)
+        names = list(runs)
+        for b, first in enumerate(range(0, args.ticks, block)):
+            ticks = range(first, min(first + block, args.ticks))
+            for name in names[b % len(names):] + names[:b % len(names)]:   # A B C, B C A, ...
+                runs[name].write_ticks(ticks)
+        results = {name: run.finish() for name, run in runs.items()}
 
     sizes = ", ".join(f"{topic} {len(data)} B" for topic, _, data in messages)
     print(f"$ {' '.join([Path(sys.executable).name] + sys.argv)}")
-    print(f"{args.ticks} ticks x {len(messages)} messages ({sizes}); "
-          f"{args.repeats} repeats interleaved, {os.cpu_count()} cores")
-    print(f"{'writer':<16}{'us/message':>12}{'p99.9 us':>10}{'worst us':>10}{'max us':>10}"
-          f"{'chunks':>8}   (medians of the repeats; max: the worst write of all)")
-    for name, runs in results.items():
-        print(f"{name:<16}{statistics.median(r['mean_us'] for r in runs):>12.2f}"
-              f"{statistics.median(r['p999_us'] for r in runs):>10.1f}"
-              f"{statistics.median(r['worst_us'] for r in runs):>10.0f}"
-              f"{max(r['worst_us'] for r in runs):>10.0f}{runs[0]['chunks']:>8}")
-    base, lean = ([statistics.median(r["mean_us"] for r in results[n]) for n in WRITERS])
-    print(f"BagWriter / rosbags per message: {lean / base:.2f}")
+    print(f"{args.ticks} ticks x {len(messages)} messages ({sizes}); the writers take turns "
+          f"every {block} ticks; {os.cpu_count()} cores")
+    columns = ["mean", "write p50", "write p90", "write max", "close p50", "close p90",
+               "close max"]
+    print(f"{'[us]':<22}" + "".join(f"{c:>11}" for c in columns) + f"{'closes':>8}{'chunks':>8}")
+    for name, r in results.items():
+        print(f"{name:<22}" + "".join(f"{r[c]:>11.2f}" if r[c] < 10 else f"{r[c]:>11.0f}"
+                                      for c in columns)
+              + f"{r['closes']:>8}{r['chunks']:>8}")
 
 
 if __name__ == "__main__":

@@ -12,12 +12,19 @@ import pytest
 from mcap.reader import make_reader
 from mcap.records import Chunk, MessageIndex
 from mcap.stream_reader import StreamReader
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import WriterError
 from rosbags.rosbag2.storage_mcap import McapWriter
 
 from stage_contract import topics
 from xy_stage_analysis.bag import bag_qos, typestore
-from xy_stage_analysis.bag_writer import CHUNK_BYTES, MESSAGE_HEADER, BagWriter, open_bag_writer
+from xy_stage_analysis.bag_writer import (
+    CHUNK_BYTES,
+    MAX_CHUNK_BYTES,
+    MESSAGE_HEADER,
+    BagWriter,
+    open_bag_writer,
+)
 
 REQUIREMENTS = Path(__file__).resolve().parents[2] / "requirements.txt"
 RECORDED = [t for t in topics.TOPICS if t.name != topics.DIAGNOSTICS]
@@ -35,6 +42,31 @@ class RosbagsMcapAtChunkBytes(McapWriter):
 
 class RosbagsWriterAtChunkBytes(Writer):
     STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: RosbagsMcapAtChunkBytes}
+
+
+class RosbagsMcapDeferred(McapWriter):
+    """rosbags' own MCAP writer and chunk close with the lean writer's deferral: a chunk
+    past CHUNK_BYTES closes at ``close_full_chunk()``, or past MAX_CHUNK_BYTES."""
+
+    defer_chunk_close = True
+
+    def write(self, connection, timestamp, data):
+        super().write(connection, timestamp, data)
+        if self.chunk.bio.tell() > MAX_CHUNK_BYTES:
+            self.close_chunk()
+
+    def close_full_chunk(self):
+        if self.chunk.bio.tell() > CHUNK_BYTES:
+            self.close_chunk()
+
+
+class RosbagsWriterDeferred(Writer):
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: RosbagsMcapDeferred}
+
+
+def assert_same_bags(ours: Path, theirs: Path) -> None:
+    assert mcap_file(ours).read_bytes() == mcap_file(theirs).read_bytes()
+    assert (ours / "metadata.yaml").read_text() == (theirs / "metadata.yaml").read_text()
 
 
 def run_messages(count: int, large: bool = True, seed: int = 1):
@@ -57,15 +89,27 @@ def run_messages(count: int, large: bool = True, seed: int = 1):
     return messages
 
 
-def write_bag(writer_class, path: Path, messages) -> Path:
+def write_bag(writer_class, path: Path, messages, compression=CompressionMode.NONE,
+              defer_chunk_close=False, quiet_every=0) -> Path:
+    """The bag of ``messages``; with ``defer_chunk_close``, ``close_full_chunk()`` after
+    every ``quiet_every`` messages and ``close_chunk()`` after the last one (``close()``
+    then finds the open chunk empty; without, it closes the last chunk)."""
     store = typestore()
     writer = writer_class(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(compression, CompressionFormat.ZSTD)
     writer.open()
+    if defer_chunk_close:
+        writer.storage.defer_chunk_close = True     # (rosbags' deferring twin always defers)
     connections = {t.name: writer.add_connection(t.name, t.type, typestore=store,
                                                  offered_qos_profiles=[bag_qos(t.name)])
                    for t in RECORDED}
-    for topic, timestamp, data in messages:
+    for i, (topic, timestamp, data) in enumerate(messages, start=1):
         writer.write(connections[topic], timestamp, data)
+        if defer_chunk_close and i % quiet_every == 0:
+            writer.storage.close_full_chunk()
+    if defer_chunk_close:
+        writer.storage.close_chunk()
+        assert writer.storage.chunk.bio.tell() == 0
     writer.close()
     return path
 
@@ -106,8 +150,65 @@ def test_a_bag_of_many_chunks_equals_rosbags_with_the_same_chunk_size(tmp_path):
     ours = write_bag(BagWriter, tmp_path / "ours" / "bag", messages)
     theirs = write_bag(RosbagsWriterAtChunkBytes, tmp_path / "theirs" / "bag", messages)
     assert len(chunks_of(mcap_file(ours))) > 20
-    assert mcap_file(ours).read_bytes() == mcap_file(theirs).read_bytes()
-    assert (ours / "metadata.yaml").read_text() == (theirs / "metadata.yaml").read_text()
+    assert_same_bags(ours, theirs)
+
+
+def sparse_messages():
+    """Messages where a chunk lacks channels: /clock in every tick, /joint_states only in
+    the first 300 ticks, a chunk of /clock alone (a message larger than a chunk), then
+    /clock alone for several chunks; the other topics have a connection and no message."""
+    clock, joints = RECORDED[0].name, RECORDED[1].name
+    assert (clock, joints) == (topics.CLOCK, topics.JOINT_STATES)
+    rng = random.Random(2)
+    messages = []
+    for tick in range(6000):
+        messages.append((clock, tick * 1_000_000, rng.randbytes(rng.randrange(100))))
+        if tick < 300:
+            messages.append((joints, tick * 1_000_000 + 5, rng.randbytes(108)))
+        if tick == 1000:
+            messages.append((clock, tick * 1_000_000 + 7, rng.randbytes(CHUNK_BYTES + 1)))
+    return messages
+
+
+def test_chunks_without_some_channels_equal_rosbags(tmp_path):
+    """A message index record only for the channels with messages in the chunk, in the
+    order of their first message; none for a connection without messages."""
+    messages = sparse_messages()
+    ours = write_bag(BagWriter, tmp_path / "ours" / "bag", messages)
+    theirs = write_bag(RosbagsWriterAtChunkBytes, tmp_path / "theirs" / "bag", messages)
+    with mcap_file(ours).open("rb") as f:
+        records = list(StreamReader(f, emit_chunks=True).records)
+    indexed = [r.channel_id for r in records if isinstance(r, MessageIndex)]
+    chunks = sum(isinstance(r, Chunk) for r in records)
+    assert chunks > 5 and len(set(indexed)) == 2 and chunks < len(indexed) < 2 * chunks
+    assert_same_bags(ours, theirs)
+
+
+@pytest.mark.parametrize("quiet_every", [7, 700, 10_000])
+def test_deferred_chunk_closes_equal_rosbags_closing_at_the_same_moments(tmp_path,
+                                                                         quiet_every):
+    """close_full_chunk() every tick (7 messages), every 100 ticks, and so rarely that
+    chunks close at MAX_CHUNK_BYTES: the bytes of rosbags' close at the same moments, and
+    close() after the last chunk closed writes no empty chunk."""
+    messages = run_messages(20_000)
+    ours = write_bag(BagWriter, tmp_path / "ours" / "bag", messages,
+                     defer_chunk_close=True, quiet_every=quiet_every)
+    theirs = write_bag(RosbagsWriterDeferred, tmp_path / "theirs" / "bag", messages,
+                       defer_chunk_close=True, quiet_every=quiet_every)
+    assert len(chunks_of(mcap_file(ours))) > 1
+    assert_same_bags(ours, theirs)
+
+
+def test_storage_compressed_chunks_equal_rosbags(tmp_path):
+    """zstd chunks (rosbags' storage compression): the compressor gets the chunk's buffer."""
+    messages = run_messages(5000)
+    ours = write_bag(BagWriter, tmp_path / "ours" / "bag", messages,
+                     compression=CompressionMode.STORAGE)
+    theirs = write_bag(RosbagsWriterAtChunkBytes, tmp_path / "theirs" / "bag", messages,
+                       compression=CompressionMode.STORAGE)
+    assert {c.compression for c in chunks_of(mcap_file(ours))} == {"zstd"}
+    assert len(chunks_of(mcap_file(ours))) > 3
+    assert_same_bags(ours, theirs)
 
 
 @pytest.fixture(scope="module")
@@ -233,7 +334,6 @@ def test_a_deferred_chunk_closes_when_asked_or_at_the_maximum(tmp_path):
     """With defer_chunk_close a full chunk stays open until close_full_chunk() (a quiet
     moment the recorder picks), and closes on its own once it holds MAX_CHUNK_BYTES; the
     bag reads back whole either way."""
-    from xy_stage_analysis.bag_writer import MAX_CHUNK_BYTES
     writer = open_bag_writer(tmp_path / "bag", defer_chunk_close=True)
     store = typestore()
     connection = writer.add_connection("/x/command", topics.COMMAND_TYPE, typestore=store)
