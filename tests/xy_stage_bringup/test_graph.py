@@ -196,15 +196,20 @@ def test_rerun_recording_holds_every_tick(lockstep_runs):
         assert rows[entity] - (entity != "/xy/stage/actual") == 301, entity   # + static style
 
 
+def bag_content(bag):
+    """Every message of a lockstep bag but those with wall-clock fields (diagnostics, a
+    controller state's compute time), topic by topic in order."""
+    by_topic = {}
+    for t, ts, m in read_messages(bag):
+        if t not in (topics.DIAGNOSTICS, "/x/controller_state", "/y/controller_state"):
+            by_topic.setdefault(t, []).append((ts, repr(m)))
+    return by_topic
+
+
 def test_same_config_gives_the_same_bag(lockstep_runs, short_preset, tmp_path):
     _, first = lockstep_runs["afsmc"]
     graph_run(short_preset, tmp_path / "again", controller="afsmc")
-
-    def content(bag):
-        return [(t, ts, repr(m)) for t, ts, m in read_messages(bag)
-                if t not in (topics.DIAGNOSTICS, "/x/controller_state", "/y/controller_state")]
-
-    assert content(first / "bag") == content(tmp_path / "again" / "bag")
+    assert bag_content(first / "bag") == bag_content(tmp_path / "again" / "bag")
 
 
 def test_existing_output_is_never_overwritten(lockstep_runs, short_preset):
@@ -216,13 +221,17 @@ def test_existing_output_is_never_overwritten(lockstep_runs, short_preset):
 
 
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM
-def test_one_process_per_node_gives_the_same_trajectory(short_preset, tmp_path):
+def test_one_process_per_node_gives_the_same_trajectory(lockstep_runs, short_preset, tmp_path):
     summary = graph_run(short_preset, tmp_path / "multi", controller="sat", processes=True,
                         rerun=None)
     assert summary["outcome"] == "finished", summary
     batch = run_case(load_preset(short_preset), "star", "sat")
     np.testing.assert_array_equal(joint_positions(tmp_path / "multi" / "bag"),
                                   columns(batch.trace, "meas_x", "meas_y"))
+    # its recorder subscribes to every topic; in one process it taps the publishers
+    # instead: the same bag
+    _, here = lockstep_runs["sat"]
+    assert bag_content(tmp_path / "multi" / "bag") == bag_content(here / "bag")
 
 
 @pytest.mark.flaky(reruns=2, reruns_delay=1)   # wall-clock timing on a shared VM

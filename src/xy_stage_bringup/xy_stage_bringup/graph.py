@@ -160,8 +160,10 @@ def resolved_parameters(opts: RunOptions) -> dict:
     ticks = int(round(contour.duration / opts.preset.sample_time))
     lead = REALTIME_LEAD_TICKS if opts.mode == "realtime" else 0
     stage = nodes["/stage"]
+    # /joint_states goes to both controllers, the planner and (processes: in one process it
+    # taps the publishers) the recorder
     stage.update(mode=opts.mode, max_ticks=lead + ticks, auto_enable=False,
-                 expected_subscribers=4)
+                 expected_subscribers=4 if opts.processes else 3)
     planner = nodes["/planner"]
     planner.update(contour=opts.contour, lead_ticks=lead,
                    **{f"{a}.{k}": stage[f"{a}.{k}"] for a in topics.AXES
@@ -296,7 +298,9 @@ class Graph:
             self.planner = PlannerNode()
             if not self.deferred:
                 new.append(self.planner)
-        self.recorder = RecorderNode(bag_path, sink)
+        # in one process the recorder taps the nodes' publishers (no DDS delivery to it)
+        here = [] if opts.processes else [*new, *([self.planner] if self.planner not in new else [])]
+        self.recorder = RecorderNode(bag_path, sink, taps=here)
         new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,

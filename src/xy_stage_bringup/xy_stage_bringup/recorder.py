@@ -1,13 +1,24 @@
 """Recorder node: every topic of a run into a rosbag2 MCAP bag, from the raw CDR bytes.
 
-Subscribes to every topic of ``stage_contract.topics.TOPICS`` with ``raw=True`` and its
-QoS, and writes the received bytes unchanged (no deserialisation on the hot path), with
-the offered QoS profiles and the message definitions. The bag timestamp of a message is
-its own stamp (t_k), so a lockstep run gives the same bag contents every time.
+Records every topic of ``stage_contract.topics.TOPICS`` and writes the bytes unchanged (no
+deserialisation on the hot path), with the offered QoS profiles and the message
+definitions. The bag timestamp of a message is its own stamp (t_k), so a lockstep run
+gives the same bag contents every time. How the bytes reach it:
+
+- **Publishers in this process** (``taps``: the graph's own nodes when it runs in one
+  process): each of their publishers of a recorded topic hands the recorder what it
+  publishes, as it publishes it (``tap_publisher``), as a rosbag2 recorder composed into
+  the same process gets its messages by intra-process delivery. The topics still go out on
+  DDS (``ros2 topic echo`` sees the same messages); what is saved is a DDS delivery and an
+  executor event per message, 7 a tick, on the one thread that runs the graph.
+- **Every other topic** (all of them when the nodes run in processes of their own): a
+  raw subscription with the topic's QoS.
+
 ``close()`` finishes the bag; the entrypoint calls it on SIGINT and SIGTERM too, so an
 interrupted run still leaves a readable bag. An existing output path is an error, never
-overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes
-of the topics it asks for.
+overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes of the topics it
+asks for. ``publisher_counts()`` counts every publisher of each topic on the graph, tapped
+or not, for the run's checks.
 
 A write that fails (a full disk) does not raise inside the executor: the recorder stops
 recording, keeps the error in ``error`` and the run that owns it ends on it. The bag then
@@ -18,6 +29,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 
 from stage_contract import topics
 from stage_contract.ros import message_class, topic_qos
@@ -26,7 +38,7 @@ from xy_stage_analysis.bag_writer import open_bag_writer
 
 
 class RecorderNode(Node):
-    def __init__(self, bag_path: Path, sink=None, **kwargs):
+    def __init__(self, bag_path: Path, sink=None, taps=(), **kwargs):
         super().__init__(topics.RECORDER_NODE, **kwargs)
         self.bag_path = Path(bag_path)
         # chunks close when /diagnostics comes: the drives send it in the quiet time after a
@@ -37,20 +49,28 @@ class RecorderNode(Node):
         self.closed = False
         self.error: OSError | None = None   # the first failed write (then nothing more)
         store = typestore()
-        self.subscriptions_by_topic = {}
+        self.record = {}                    # topic -> its recording callback (bytes)
         for entry in topics.TOPICS:
-            topic = entry.name
-            connection = self.writer.add_connection(topic, entry.type, typestore=store,
-                                                    offered_qos_profiles=[bag_qos(topic)])
-            wants = sink is not None and topic in sink.topics
-            self.subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(entry.type), topic, self.recording_callback(connection, topic, wants),
-                topic_qos(topic), raw=True)
-            self.counts[topic] = 0
+            connection = self.writer.add_connection(entry.name, entry.type, typestore=store,
+                                                    offered_qos_profiles=[bag_qos(entry.name)])
+            wants = sink is not None and entry.name in sink.topics
+            self.record[entry.name] = self.recording_callback(connection, entry.name, wants)
+            self.counts[entry.name] = 0
+        self.tapped: set[str] = set()
+        for node in taps:
+            for publisher in node.publishers:
+                if publisher.topic_name in self.record:
+                    tap_publisher(publisher, self.record[publisher.topic_name])
+                    self.tapped.add(publisher.topic_name)
+        self.subscriptions_by_topic = {
+            entry.name: self.create_subscription(message_class(entry.type), entry.name,
+                                                 self.record[entry.name],
+                                                 topic_qos(entry.name), raw=True)
+            for entry in topics.TOPICS if entry.name not in self.tapped}
 
     def recording_callback(self, connection, topic: str, to_sink: bool):
-        """The raw callback of one topic: its bytes into the bag under their own stamp
-        (and to the sink if it asked for the topic). One closure per topic, with what it
+        """What records one topic's messages (CDR bytes): into the bag under their own stamp,
+        and to the sink if it asked for the topic. One closure per topic, with what it
         needs at hand: it runs 7 times a tick."""
         write, counts = self.writer.write, self.counts
         quiet = topic == topics.DIAGNOSTICS
@@ -71,7 +91,8 @@ class RecorderNode(Node):
         return on_message
 
     def publisher_counts(self) -> dict[str, int]:
-        return {t: s.get_publisher_count() for t, s in self.subscriptions_by_topic.items()}
+        """Publishers of each recorded topic on the graph (this process's and others')."""
+        return {topic: self.count_publishers(topic) for topic in self.record}
 
     def fail(self, exc: OSError) -> None:
         """Stop recording after a failed write (``close`` still tries to finish the bag)."""
@@ -89,3 +110,27 @@ class RecorderNode(Node):
         if self.sink is not None:
             sink, self.sink = self.sink, None
             sink.close()
+
+
+def tap_publisher(publisher, record) -> None:
+    """From now on ``publisher.publish(msg)`` also calls ``record(cdr_bytes)`` once the
+    message is out (the bytes it published; a typed message is serialised for it, the
+    rare case: lifecycle transitions, diagnostics). The publisher, its topic, type and
+    QoS are unchanged; the tap is this one object's ``publish``.
+
+    Bytes go straight to the publisher handle's ``publish_raw``, which is what rclpy's
+    ``Publisher.publish`` calls for bytes after its type checks and the handle's guard
+    against a concurrent destroy (~2 us of Python a call, 7 calls a tick). That guard is
+    not needed here: the graph's publishers live until the recorder is closed and
+    nothing spins any more (``Graph.shutdown``)."""
+    publish, publish_raw = publisher.publish, publisher.handle.publish_raw
+
+    def publish_and_record(msg) -> None:
+        if type(msg) is bytes:
+            publish_raw(msg)
+            record(msg)
+        else:
+            publish(msg)
+            record(serialize_message(msg))
+
+    publisher.publish = publish_and_record

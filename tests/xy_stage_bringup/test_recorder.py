@@ -1,0 +1,75 @@
+"""The recorder node: what it records from tapped publishers (one process) and from
+subscriptions (every other publisher), read back from the bag."""
+import pytest
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+
+from stage_contract import cdr, topics
+from stage_contract.ros import topic_qos
+from xy_stage_analysis.bag import read_messages
+from xy_stage_bringup.recorder import RecorderNode, tap_publisher
+from stage_interfaces.msg import AxisCommand
+
+from support.ros_harness import Harness
+
+
+@pytest.fixture
+def ros():
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+def command_bytes(tick: int) -> bytes:
+    return cdr.CommandEncoder().encode(tick * 1_000_000, tick, 0.25 * tick, 0.5 * tick)
+
+
+def test_a_tapped_publisher_records_what_it_publishes_and_still_publishes_it(ros):
+    publisher_node, listener = ros.node("talker"), ros.node("listener")
+    pub = publisher_node.create_publisher(AxisCommand, topics.command_topic("x"),
+                                          topic_qos(topics.command_topic("x")))
+    heard, recorded = [], []
+    listener.create_subscription(AxisCommand, topics.command_topic("x"), heard.append,
+                                 topic_qos(topics.command_topic("x")), raw=True)
+    tap_publisher(pub, recorded.append)
+    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
+    data = command_bytes(7)
+    pub.publish(data)
+    typed = AxisCommand(tick=8, current=1.5)
+    pub.publish(typed)
+    assert ros.spin_until(lambda: len(heard) == 2)
+    assert heard[0] == recorded[0] == data             # bytes: on DDS and in the bag as given
+    # typed: serialised for the bag (padding bytes may differ: compare the messages)
+    assert deserialize_message(heard[1], AxisCommand) == typed
+    assert deserialize_message(recorded[1], AxisCommand) == typed
+    assert len(recorded) == 2
+    with pytest.raises(TypeError):
+        pub.publish(Clock())                                   # rclpy's own check stays
+
+
+def test_tapped_topics_are_not_subscribed_and_both_ways_end_in_the_bag(ros, tmp_path):
+    here = ros.node("here")
+    command_pub = here.create_publisher(AxisCommand, topics.command_topic("x"),
+                                        topic_qos(topics.command_topic("x")))
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[here])
+    elsewhere = ros.node("elsewhere")                 # not tapped: reaches it on DDS
+    other_pub = elsewhere.create_publisher(AxisCommand, topics.command_topic("y"),
+                                           topic_qos(topics.command_topic("y")))
+    assert recorder.tapped == {topics.command_topic("x")}
+    assert set(recorder.subscriptions_by_topic) == {t.name for t in topics.TOPICS} - recorder.tapped
+    assert ros.spin_until(lambda: other_pub.get_subscription_count() == 1)
+    assert recorder.publisher_counts()[topics.command_topic("x")] == 1   # tapped, still counted
+    for tick in range(5):
+        command_pub.publish(command_bytes(tick))
+        other_pub.publish(command_bytes(100 + tick))
+    assert ros.spin_until(lambda: recorder.counts[topics.command_topic("y")] == 5)
+    assert recorder.counts[topics.command_topic("x")] == 5
+    recorder.close()
+    by_topic = {}
+    for topic, stamp, message in read_messages(tmp_path / "bag"):
+        by_topic.setdefault(topic, []).append((stamp, message.tick))
+    assert by_topic[topics.command_topic("x")] == [(t * 1_000_000, t) for t in range(5)]
+    assert by_topic[topics.command_topic("y")] == [((100 + t) * 1_000_000, 100 + t)
+                                                   for t in range(5)]
+    command_pub.publish(command_bytes(9))             # after close: published, not recorded
+    assert recorder.counts[topics.command_topic("x")] == 5
