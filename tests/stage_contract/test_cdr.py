@@ -3,6 +3,7 @@ import math
 import random
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -168,3 +169,122 @@ def test_truncated_messages_are_a_cdr_error():
         for cut in range(12, len(data)):
             with pytest.raises(cdr.CdrError):
                 decode(data[:cut])
+
+
+# ---------------------------------------------------------------------------- diagnostics
+def test_diagnostics_field_lists_match_the_message_definitions():
+    """Each of the three types: its fields in order, a nested sequence as ``pkg/msg/T[]``."""
+    kinds = {"byte": "octet", "string": "string"}
+    for type_name, fields in cdr.DIAGNOSTICS_FIELDS.items():
+        expected = [(name, kinds.get(kind) or ROS_TYPES.get(kind)
+                     or f"sequence<{kind[:-2].replace('/msg/', '/')}>") for name, kind in fields]
+        cls = message_class(type_name)
+        own = [(name, kind) for name, kind in cls.get_fields_and_field_types().items()
+               if name != "header"]
+        header = flat_fields(message_class("std_msgs/msg/Header"), "header.") \
+            if "header" in cls.get_fields_and_field_types() else []
+        assert header + own == expected, type_name
+
+
+def test_diagnostic_levels_are_the_message_constants():
+    assert cdr.DIAGNOSTIC_LEVELS == {name: getattr(DiagnosticStatus, name)[0]
+                                     for name in ("OK", "WARN", "ERROR", "STALE")}
+
+
+TEXTS = ["", "a", "ok", "xy_stage_sim", "x.position_m", "0.012345678901234", "True",
+         "fault: travel limit x", "äöü", "1 µm", "✓", "𝛑 = 3.14159", "tab\tand\nnewline"]
+
+
+def text():
+    """A string of 0 to 60 bytes from TEXTS (empty, ASCII, 2-, 3- and 4-byte UTF-8)."""
+    return RNG.choice(TEXTS) + RNG.choice(TEXTS) * RNG.randrange(0, 3)
+
+
+def status():
+    values = {}
+    for _ in range(RNG.randrange(0, 41)):
+        values[f"{text()}{len(values)}"] = text()           # keys unique: a dict
+    return cdr.DiagnosticStatusValues(RNG.randrange(0, 4), text(), text(), text(), values)
+
+
+def plain(msg):
+    """(stamp ns, frame_id, statuses) of a typed DiagnosticArray, as decode gives them."""
+    return (topics.stamp_ns(msg.header.stamp), msg.header.frame_id,
+            [cdr.DiagnosticStatusValues(s.level[0], s.name, s.message, s.hardware_id,
+                                        {kv.key: kv.value for kv in s.values})
+             for s in msg.status])
+
+
+def typed(stamp_ns, frame_id, statuses):
+    msg = with_stamp(DiagnosticArray(), stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.status = [DiagnosticStatus(level=bytes([s.level]), name=s.name, message=s.message,
+                                   hardware_id=s.hardware_id,
+                                   values=[KeyValue(key=k, value=v) for k, v in s.values.items()])
+                  for s in statuses]
+    return msg
+
+
+@pytest.mark.parametrize("count", [0, 1, 3])
+def test_diagnostics_encode_as_rclpy_reads_them(count):
+    for _ in range(30):
+        ns, frame_id, statuses = stamp(), text(), [status() for _ in range(count)]
+        msg = deserialize_message(cdr.encode_diagnostics(ns, statuses, frame_id),
+                                  DiagnosticArray)
+        assert plain(msg) == (ns, frame_id, statuses)
+        assert [[(kv.key, kv.value) for kv in s.values] for s in msg.status] == \
+            [list(s.values.items()) for s in statuses]            # in order
+
+
+@pytest.mark.parametrize("count", [0, 1, 3])
+def test_diagnostics_decode_what_rclpy_writes(count):
+    for _ in range(30):
+        msg = typed(stamp(), text(), [status() for _ in range(count)])
+        assert cdr.decode_diagnostics(serialize_message(msg)) == plain(msg)
+
+
+def test_every_diagnostic_level_and_value_type_survives():
+    values = {"tick": 12, "enabled": True, "rate": 0.1 + 0.2, "none": None, "text": "x"}
+    statuses = [(level, "n", "m", "h", values) for level in cdr.DIAGNOSTIC_LEVELS.values()]
+    ns, frame_id, decoded = cdr.decode_diagnostics(cdr.encode_diagnostics(7, statuses))
+    assert (ns, frame_id) == (7, "")
+    assert [s.level for s in decoded] == [0, 1, 2, 3]
+    assert decoded[0].values == {k: str(v) for k, v in values.items()}
+    assert decoded[0].values["rate"] == "0.30000000000000004"
+
+
+def test_diagnostics_decoder_allows_bytes_after_the_last_field():
+    data = cdr.encode_diagnostics(5, [status()])
+    assert cdr.decode_diagnostics(data + bytes(3)) == cdr.decode_diagnostics(data)
+    assert cdr.decode_diagnostics(memoryview(data)) == cdr.decode_diagnostics(data)
+
+
+def test_truncated_diagnostics_are_a_cdr_error():
+    for statuses in ([], [(1, "", "", "", {})], [status(), status()]):
+        data = cdr.encode_diagnostics(5, statuses, "map")
+        for cut in range(len(data)):
+            with pytest.raises(cdr.CdrError):
+                cdr.decode_diagnostics(data[:cut])
+
+
+def invalid_diagnostics():
+    """Wrong bytes in a valid report: the status count at byte 20, the text of ``name``
+    at ``at``, the count of values at ``values``."""
+    data = cdr.encode_diagnostics(5, [(0, "name", "msg", "hw", {"key": "value"})])
+    at, values = data.index(b"name"), data.index(b"key") - 8
+    assert data[20:24] == data[values:values + 4] == b"\x01\x00\x00\x00"
+    return {
+        "big-endian": b"\x00\x00" + data[2:],
+        "not UTF-8": data[:at] + b"\xff" + data[at + 1:],
+        "no NUL after a string": data[:at + 4] + b"!" + data[at + 5:],
+        "a string of length 0": data[:at - 4] + bytes(4) + data[at:],
+        "a string longer than the message": data[:at - 4] + b"\xff\xff\xff\x7f" + data[at:],
+        "more statuses than bytes": data[:20] + b"\xff\xff\xff\xff" + data[24:],
+        "more values than bytes": data[:values] + b"\xff\xff\xff\x00" + data[values + 4:],
+    }
+
+
+@pytest.mark.parametrize("why", sorted(invalid_diagnostics()))
+def test_invalid_diagnostics_are_a_cdr_error(why):
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_diagnostics(invalid_diagnostics()[why])

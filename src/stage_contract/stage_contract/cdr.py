@@ -20,10 +20,18 @@ message. Decoders read any valid little-endian message of their type (any ``fram
 any joint names); a JointState decoder caches the layout of the names it saw last.
 Padding bytes are written as zeros (rclpy leaves them as they were in memory), so compare
 messages decoded, never bytewise against rclpy's. No ROS import here.
+
+``/diagnostics`` is not per tick, but a drive's report (one DiagnosticStatus of ~30
+KeyValues) comes in one burst every 100 ticks, and as a message object plus rclpy's
+(de)serialisation it took ~0.2 ms of the spinning thread before a 1 kHz deadline: it goes
+the same way. Its strings vary, so ``CdrWriter`` writes it field by field
+(``encode_diagnostics``) and ``decode_diagnostics`` reads it field by field into plain
+values; ``DIAGNOSTICS_FIELDS`` is its field list, checked as ``FIELDS`` is.
 """
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 NS_PER_S = 1_000_000_000
 ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR, little-endian, no options
@@ -331,3 +339,148 @@ class JointStateDecoder:
         self.prefix = bytes(data[start:offset])
         self.names, self.counts, self.size = tuple(names), tuple(counts), len(data)
         self.body = struct.Struct("".join(codes))
+
+
+# ---------------------------------------------------------------------------- diagnostics
+# diagnostic_msgs/DiagnosticArray (see the module docstring): strings of any length in
+# nested sequences, so no fixed layout.
+DIAGNOSTICS_FIELDS = {
+    "diagnostic_msgs/msg/DiagnosticArray": (*STAMP_FIELDS,
+                                            ("status", "diagnostic_msgs/msg/DiagnosticStatus[]")),
+    "diagnostic_msgs/msg/DiagnosticStatus": (("level", "byte"), ("name", "string"),
+                                             ("message", "string"), ("hardware_id", "string"),
+                                             ("values", "diagnostic_msgs/msg/KeyValue[]")),
+    "diagnostic_msgs/msg/KeyValue": (("key", "string"), ("value", "string")),
+}
+# DiagnosticStatus.level (a byte): its constants
+DIAGNOSTIC_LEVELS = {"OK": 0, "WARN": 1, "ERROR": 2, "STALE": 3}
+
+_PADDING = tuple(bytes(n) for n in range(8))
+_TIME = struct.Struct("<iI")
+# pad zeros, then a uint32: _PACK_PADDED_UINT32[pad](value)
+_PACK_PADDED_UINT32 = tuple(struct.Struct(f"<{pad}xI").pack for pad in range(4))
+
+
+class CdrWriter:
+    """CDR bytes written field by field, for messages whose strings and sequences vary:
+    ``CdrWriter().stamp(ns, "").uint32(2).strings(["a", "b"]).bytes()``. Each field is
+    aligned to its own size counted from the end of the encapsulation header (zero
+    padding), as in the module docstring."""
+
+    def __init__(self):
+        self.buffer = bytearray(ENCAPSULATION)
+
+    def align(self, size: int) -> CdrWriter:
+        self.buffer += _PADDING[-(len(self.buffer) - HEADER_BYTES) % size]
+        return self
+
+    def octet(self, value: int) -> CdrWriter:
+        """A byte, octet or uint8 (no alignment)."""
+        self.buffer.append(value)
+        return self
+
+    def uint32(self, value: int) -> CdrWriter:
+        """A uint32, also the count before a sequence's elements."""
+        self.align(4)
+        self.buffer += _UINT32.pack(value)
+        return self
+
+    def strings(self, texts) -> CdrWriter:
+        """Strings one after the other, each: uint32 length (its UTF-8 bytes and the NUL)
+        aligned to 4, the bytes, the NUL."""
+        buffer = self.buffer
+        for text in texts:
+            data = text.encode()
+            buffer += _PACK_PADDED_UINT32[-(len(buffer) - HEADER_BYTES) % 4](len(data) + 1)
+            buffer += data
+            buffer.append(0)
+        return self
+
+    def string_pairs(self, mapping) -> CdrWriter:
+        """Each key and ``str(value)`` of ``mapping`` as two strings (a KeyValue[]'s
+        elements; ``strings`` unrolled: this is the loop a report spends its time in)."""
+        buffer = self.buffer
+        for key, value in mapping.items():
+            data = key.encode()
+            buffer += _PACK_PADDED_UINT32[-(len(buffer) - HEADER_BYTES) % 4](len(data) + 1)
+            buffer += data
+            buffer.append(0)
+            data = str(value).encode()
+            buffer += _PACK_PADDED_UINT32[-(len(buffer) - HEADER_BYTES) % 4](len(data) + 1)
+            buffer += data
+            buffer.append(0)
+        return self
+
+    def stamp(self, stamp_ns: int, frame_id: str = "") -> CdrWriter:
+        """std_msgs/Header: stamp (sec, nanosec) of integer ns and ``frame_id``."""
+        self.align(4)
+        self.buffer += _TIME.pack(*divmod(stamp_ns, NS_PER_S))
+        return self.strings((frame_id,))
+
+    def bytes(self) -> bytes:
+        return bytes(self.buffer)
+
+
+class DiagnosticStatusValues(NamedTuple):
+    """One diagnostic_msgs/DiagnosticStatus as plain values; ``values``: its KeyValues as
+    key -> value (a key given twice: its last value)."""
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: dict
+
+
+def encode_diagnostics(stamp_ns: int, statuses, frame_id: str = "") -> bytes:
+    """diagnostic_msgs/DiagnosticArray of ``statuses``: each (level, name, message,
+    hardware_id, values), level an int 0..255 (``DIAGNOSTIC_LEVELS``), values a mapping
+    key -> value, every value written as ``str(value)`` (a KeyValue each, in its order)."""
+    statuses = list(statuses)
+    writer = CdrWriter().stamp(stamp_ns, frame_id).uint32(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        writer.octet(level).strings((name, message, hardware_id))
+        writer.uint32(len(values)).string_pairs(values)
+    return writer.bytes()
+
+
+def decode_diagnostics(data) -> tuple[int, str, list[DiagnosticStatusValues]]:
+    """diagnostic_msgs/DiagnosticArray: (stamp ns, frame_id, statuses). Bytes after the
+    last field are allowed; anything else that is not such a message is a CdrError."""
+    data = bytes(data)
+    if len(data) < HEADER_BYTES + 12 or data[0] != 0 or data[1] != 1:
+        raise CdrError(f"not a little-endian CDR DiagnosticArray ({len(data)} bytes, "
+                       f"encapsulation {data[:4].hex()})")
+    unpack_uint32 = _UINT32.unpack_from
+
+    def strings_at(offset: int, count: int) -> tuple[list[str], int]:
+        """``count`` strings from ``offset`` on, and the offset after them."""
+        texts = []
+        for _ in range(count):
+            offset += -(offset - HEADER_BYTES) % 4
+            size = unpack_uint32(data, offset)[0]         # with its NUL
+            start, offset = offset + 4, offset + 4 + size
+            if size == 0 or data[offset - 1] != 0:        # (IndexError past the end)
+                raise CdrError(f"no string of length {size} at byte {start - 4}")
+            texts.append(data[start:offset - 1].decode())
+        return texts, offset
+
+    def uint32_at(offset: int) -> tuple[int, int]:
+        offset += -(offset - HEADER_BYTES) % 4
+        return unpack_uint32(data, offset)[0], offset + 4
+
+    try:
+        sec, nanosec = _TIME.unpack_from(data, HEADER_BYTES)
+        (frame_id,), offset = strings_at(HEADER_BYTES + 8, 1)
+        count, offset = uint32_at(offset)
+        statuses = []
+        for _ in range(count):
+            level = data[offset]
+            (name, message, hardware_id), offset = strings_at(offset + 1, 3)
+            pairs, offset = uint32_at(offset)
+            texts, offset = strings_at(offset, 2 * pairs)
+            keys_and_values = iter(texts)
+            statuses.append(DiagnosticStatusValues(level, name, message, hardware_id,
+                                                   dict(zip(keys_and_values, keys_and_values))))
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise CdrError(f"not a DiagnosticArray of {len(data)} bytes: {exc}") from None
+    return sec * NS_PER_S + nanosec, frame_id, statuses
