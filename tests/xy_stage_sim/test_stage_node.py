@@ -143,6 +143,28 @@ def test_an_unreadable_command_is_a_fault(harness):
     assert "unreadable command on axis x" in fake.faults()[0]
 
 
+def test_the_report_is_a_diagnostic_array_to_rclpy(harness):
+    """The report goes out as CDR bytes (stage_contract.cdr): a typed subscriber reads the
+    stage's status, every value as ``str(v)`` in the stage's order, stamped t_k."""
+    stage, fake = start(harness, lambda a, k: 0.0)               # disabled: nothing moves
+    arrays = []
+    harness.node("diagnostics_reader").create_subscription(
+        DiagnosticArray, topics.DIAGNOSTICS, arrays.append, DIAGNOSTICS_QOS)
+    assert harness.spin_until(lambda: arrays)
+    stage.publish_diagnostics()
+    count = len(arrays)
+    assert harness.spin_until(lambda: len(arrays) > count)
+    msg = arrays[-1]
+    (status,) = msg.status
+    assert (topics.stamp_ns(msg.header.stamp), msg.header.frame_id) == (stage.stamp_ns(0), "")
+    assert (status.level, status.name, status.message, status.hardware_id) == \
+        (DiagnosticStatus.WARN, "xy_stage_sim: stage", "disabled", "xy_stage_sim")
+    values = [(kv.key, kv.value) for kv in status.values]
+    assert values == [(k, str(v)) for k, v in stage.diagnostics().values.items()]
+    assert values[:5] == [("tick", "0"), ("mode", "lockstep"), ("enabled", "False"),
+                          ("fault", ""), ("finished", "False")]
+
+
 def test_stage_parameters_are_declared_with_ranges(harness):
     stage = harness.add(StageNode, {"expected_subscribers": 1})
     described = stage.describe_parameters(["x.mass", "mode", "substeps"])

@@ -20,7 +20,8 @@ under friction. Disabled (inactive), the current is zero too. An enable (activat
 refused while a fault holds: deactivate, reset, activate.
 
 The per-tick topics are CDR bytes (``stage_contract.cdr``): raw subscriptions to the
-commands and setpoints, ``/clock`` and ``/joint_states`` published as bytes. Every callback
+commands and setpoints, ``/clock`` and ``/joint_states`` published as bytes; so is the
+report on ``/diagnostics`` (``cdr.encode_diagnostics``). Every callback
 runs in the one thread that spins the node (the graph's single-threaded executor), so the
 node keeps no locks.
 """
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.lifecycle import LifecycleNode
@@ -43,10 +44,6 @@ from stage_interfaces.msg import AxisCommand, ContourSetpoint
 from xy_stage_sim import drive
 from xy_stage_sim.managed_drive import ManagedDrive
 from xy_stage_sim.parameters import AXES, stage_parameter_schema
-
-LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
-          "ERROR": DiagnosticStatus.ERROR}
-
 
 class StageNode(ManagedDrive, LifecycleNode):
     """Simulated two-axis drive: plant core behind the drive contract, a managed node."""
@@ -264,7 +261,8 @@ class StageNode(ManagedDrive, LifecycleNode):
         return float(self.plants[axis].force_constant
                      * self.axes.carried_current(axis, self.applied[axis]))
 
-    def diagnostics(self) -> DiagnosticStatus:
+    def diagnostics(self) -> cdr.DiagnosticStatusValues:
+        """The stage's DiagnosticStatus now (values: published as ``str(v)``)."""
         fault = self.fault or ""
         level, message = drive.status_line(
             fault, self.enabled, self.finished,
@@ -279,23 +277,20 @@ class StageNode(ManagedDrive, LifecycleNode):
             # the whole run once it has finished: the run's summary reads these
             summary = self.stats.summary(self.sample_time, live=not self.finished)
             values.update({k: v for k, v in summary.items() if v is not None})
-        return DiagnosticStatus(level=LEVELS[level], name="xy_stage_sim: stage", message=message,
-                                hardware_id="xy_stage_sim",
-                                values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        return cdr.DiagnosticStatusValues(cdr.DIAGNOSTIC_LEVELS[level], "xy_stage_sim: stage",
+                                          message, "xy_stage_sim", values)
 
     last_diag_wall_ns = 0
 
     def publish_diagnostics(self) -> None:
         self.diagnostics_due = False
         self.last_diag_wall_ns = time.monotonic_ns()
-        msg = DiagnosticArray()
         if self.mode == "realtime" and not self.started:
             # no time origin yet: the wall clock, as the stamps after the start will be
-            topics.set_stamp(msg.header.stamp, time.time_ns())
+            stamp_ns = time.time_ns()
         else:
-            topics.set_stamp(msg.header.stamp, self.stamp_ns(self.tick))
-        msg.status = [self.diagnostics()]
-        self.diag_pub.publish(msg)
+            stamp_ns = self.stamp_ns(self.tick)
+        self.diag_pub.publish(cdr.encode_diagnostics(stamp_ns, [self.diagnostics()]))
 
     # ----------------------------------------------------------------- start and watchdog
     def ready_to_start(self) -> bool:
