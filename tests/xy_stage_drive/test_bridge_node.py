@@ -12,6 +12,7 @@ import math
 
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.parameter import Parameter
@@ -19,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from stage_contract import topics
-from stage_contract.ros import STATE_QOS
+from stage_contract.ros import DIAGNOSTICS_QOS, STATE_QOS
 from xy_stage_drive import auth
 from xy_stage_drive import protocol as proto
 from xy_stage_drive.bridge_node import DriveBridgeNode
@@ -274,6 +275,32 @@ def fresh_bridge(harness, drive, **params):
     return harness.add(DriveBridgeNode, {
         "drive_address": f"udp://127.0.0.1:{drive.address[1]}",
         "expected_drive_id": "xy-emulator", "following_error_limit": 0.0, **params})
+
+
+def test_the_report_is_a_diagnostic_array_to_rclpy(rig):
+    """The report goes out as CDR bytes (stage_contract.cdr): a typed subscriber reads the
+    bridge's status, every value as ``str(v)`` in the bridge's order, stamped on the
+    drive's time."""
+    harness, drive, bridge, seen = rig
+    arrays = []
+    harness.node("diagnostics_reader").create_subscription(
+        DiagnosticArray, topics.DIAGNOSTICS, arrays.append, DIAGNOSTICS_QOS)
+    drive.send_states(bridge, [40])
+    serve(bridge)
+    report = bridge.report()
+    bridge.publish_diagnostics(report)
+    assert harness.spin_until(lambda: any(
+        topics.stamp_ns(m.header.stamp) == bridge.origin_ns + 40 * bridge.sample_ns
+        for m in arrays))
+    (status,) = [m for m in arrays if topics.stamp_ns(m.header.stamp)
+                 == bridge.origin_ns + 40 * bridge.sample_ns][-1].status
+    level, message, values = report
+    assert (level, message) == ("WARN", "disabled")
+    assert (status.level, status.name, status.message, status.hardware_id) == \
+        (DiagnosticStatus.WARN, "xy_stage_sim: drive bridge", "disabled", "xy_stage_sim")
+    pairs = [(kv.key, kv.value) for kv in status.values]
+    assert pairs == [(k, str(v)) for k, v in values.items()]
+    assert ("drive_id", "xy-emulator") in pairs and ("drive_verified", "True") in pairs
 
 
 def test_hello_is_said_again_until_it_is_answered_and_a_wrong_drive_faults():

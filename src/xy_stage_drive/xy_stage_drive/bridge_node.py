@@ -31,7 +31,7 @@ import socket
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import JointState
@@ -47,9 +47,6 @@ from xy_stage_sim import drive
 from xy_stage_sim.drive import Fault, FaultKind
 from xy_stage_sim.managed_drive import ManagedDrive
 from xy_stage_sim.parameters import STAGE_PARAMETERS
-
-LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
-          "ERROR": DiagnosticStatus.ERROR}
 
 BRIDGE_PARAMETERS = {
     **{k: STAGE_PARAMETERS[k] for k in ("sample_time", "joint_names", "max_ticks", "auto_enable",
@@ -188,7 +185,7 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
         self.diagnostics_due_ns = 0
         self.prepared_report: tuple[str, str, dict] | None = None
         # the per-tick topics as CDR bytes (``stage_contract.cdr``), as the stage's: no
-        # message object is built or read per state or command
+        # message object is built or read per state or command (nor per report)
         self.state_encoder = cdr.JointStateEncoder(p["joint_names"])
         self.state_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DIAGNOSTICS_QOS)
@@ -735,16 +732,13 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
         self.diagnostics_due = False
         self.prepared_report = None
         level, message, values = self.report() if report is None else report
-        msg = DiagnosticArray()
         if self.origin_ns is not None:
-            topics.set_stamp(msg.header.stamp, self.origin_ns + self.drive_tick * self.sample_ns)
+            stamp_ns = self.origin_ns + self.drive_tick * self.sample_ns
         else:      # no drive time yet: the wall clock, so a bag's time base stays one
-            topics.set_stamp(msg.header.stamp, time.time_ns())
-        msg.status = [DiagnosticStatus(level=LEVELS[level], name="xy_stage_sim: drive bridge",
-                                       message=message, hardware_id="xy_stage_sim",
-                                       values=[KeyValue(key=k, value=str(v))
-                                               for k, v in values.items()])]
-        self.diag_pub.publish(msg)
+            stamp_ns = time.time_ns()
+        status = (cdr.DIAGNOSTIC_LEVELS[level], "xy_stage_sim: drive bridge", message,
+                  "xy_stage_sim", values)            # (values: published as ``str(v)``)
+        self.diag_pub.publish(cdr.encode_diagnostics(stamp_ns, [status]))
 
     def stop(self) -> None:
         with self.lock:
