@@ -94,6 +94,37 @@ def test_lockstep_graph_reproduces_the_batch_engine(lockstep_runs, short_preset,
         assert summary[key] == pytest.approx(batch.metrics[key], rel=1e-12)
 
 
+def test_the_launcher_reads_the_drives_report_and_skips_bytes_it_cannot(short_preset,
+                                                                        tmp_path):
+    """Graph.on_diagnostics gets CDR bytes (a raw subscription): the drive's status
+    (hardware_id xy_stage_sim) becomes the graph's report; another status, or bytes that
+    are no DiagnosticArray, leave it as it was."""
+    from stage_contract import cdr
+    from xy_stage_analysis.presets import write_parameter_file
+    from xy_stage_bringup.graph import Graph
+    params = tmp_path / "params.yaml"
+    write_parameter_file(params, {"/stage": {"mode": "lockstep"}})
+    graph = Graph(RunOptions(preset=load_preset(short_preset), contour="star",
+                             controller="afsmc", out=tmp_path / "run"), params)
+    try:
+        values = {"tick": 42, "mode": "lockstep", "enabled": False, "fault": "travel limit",
+                  "finished": False, "fault_tick": 40, "disabled_at_tick": "", "ticks": 43}
+        report = cdr.encode_diagnostics(5, [(0, "camera", "", "cam0", {"tick": 7}),
+                                            (2, "xy_stage_sim: stage", "fault: travel limit",
+                                             "xy_stage_sim", values)])
+        graph.on_diagnostics(report)
+        assert (graph.tick, graph.fault, graph.fault_tick, graph.finished) == \
+            (42, "travel limit", 40, False)
+        assert (graph.report.level, graph.report.message, graph.report.statistics) == \
+            (2, "fault: travel limit", {"ticks": 43})
+        for unreadable in (b"", report[:-1], b"\x00\x00" + report[2:], bytes(64)):
+            graph.on_diagnostics(unreadable)
+        graph.on_diagnostics(cdr.encode_diagnostics(6, [(0, "camera", "", "cam0", {"tick": 9})]))
+        assert (graph.tick, graph.fault_tick) == (42, 40)
+    finally:
+        graph.shutdown()
+
+
 def test_lockstep_bag_has_one_message_per_tick_per_topic(lockstep_runs):
     summary, out = lockstep_runs["afsmc"]
     ticks = summary["ticks"] + 1

@@ -298,7 +298,7 @@ class Graph:
         new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
-                                          self.on_diagnostics, DIAGNOSTICS_QOS)
+                                          self.on_diagnostics, DIAGNOSTICS_QOS, raw=True)
         for node in new:
             self.nodes.append(node)
             self.executor.add_node(node)
@@ -325,13 +325,19 @@ class Graph:
                        module, *self.context_args, *extra]
             self.children[name] = subprocess.Popen(command, env=os.environ.copy())
 
-    def on_diagnostics(self, msg) -> None:
-        for status in msg.status:
+    def on_diagnostics(self, data: bytes) -> None:
+        """A /diagnostics message as CDR bytes (no message object: it arrives in the burst
+        before a 1 kHz deadline); one that does not decode is logged and skipped."""
+        from stage_contract.cdr import CdrError, decode_diagnostics
+        try:
+            _, _, statuses = decode_diagnostics(data)
+        except CdrError as exc:
+            self.launcher.get_logger().warning(f"/diagnostics: a message skipped: {exc}",
+                                               throttle_duration_sec=10.0)
+            return
+        for status in statuses:
             if status.hardware_id == "xy_stage_sim":
-                level = int.from_bytes(status.level, "little") \
-                    if isinstance(status.level, bytes) else status.level
-                self.report = parse_report({kv.key: kv.value for kv in status.values},
-                                           level, status.message)
+                self.report = parse_report(status.values, status.level, status.message)
 
     def spin(self, seconds: float = 0.05) -> None:
         from stage_contract.ros import spin_for   # imports rclpy (see __init__)
