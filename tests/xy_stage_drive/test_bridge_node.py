@@ -5,6 +5,7 @@ the bridge looks (loopback delivers a datagram before ``sendto`` returns), so wh
 ``service()`` does with a backlog is checked without any timing. The bridge against the
 drive emulator and the whole graph: tests/xy_stage_bringup/test_drive_bridge.py.
 """
+import gc
 import socket
 import time
 
@@ -374,6 +375,9 @@ def test_a_bad_key_file_refuses_to_start(tmp_path, mode, text, message):
                 Parameter("expected_drive_id", value="xy-emulator"),
                 Parameter("key_file", value=str(path))])
     finally:
+        # the half-made node (/stage) lives in a reference cycle of the traceback until a
+        # collection: until then a graph run of this session finds the domain busy
+        gc.collect()
         rclpy.shutdown(context=context)
 
 
