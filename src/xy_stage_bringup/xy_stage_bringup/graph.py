@@ -38,6 +38,7 @@ from std_srvs.srv import SetBool
 from contour_planner.approach import ApproachError, approach_needed, plan_approach
 from contour_planner.parameters import file_digest, planner_approach_limits, planner_travel
 from stage_contract import topics
+from stage_contract.cdr import CdrError, decode_diagnostics
 from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV, enter_realtime,
                                     freeze_heap, set_thread_normal)
 from xy_stage_analysis import files
@@ -337,7 +338,6 @@ class Graph:
     def on_diagnostics(self, data: bytes) -> None:
         """A /diagnostics message as CDR bytes (no message object: it arrives in the burst
         before a 1 kHz deadline); one that does not decode is logged and skipped."""
-        from stage_contract.cdr import CdrError, decode_diagnostics
         try:
             _, _, statuses = decode_diagnostics(data)
         except CdrError as exc:
