@@ -45,6 +45,7 @@ from xy_stage_sim import drive
 from xy_stage_sim.managed_drive import ManagedDrive
 from xy_stage_sim.parameters import AXES, stage_parameter_schema
 
+
 class StageNode(ManagedDrive, LifecycleNode):
     """Simulated two-axis drive: plant core behind the drive contract, a managed node."""
 
