@@ -73,3 +73,27 @@ def test_tapped_topics_are_not_subscribed_and_both_ways_end_in_the_bag(ros, tmp_
                                                    for t in range(5)]
     command_pub.publish(command_bytes(9))             # after close: published, not recorded
     assert recorder.counts[topics.command_topic("x")] == 5
+
+
+def test_a_full_chunk_closes_after_diagnostics_once_the_executor_gets_to_it(ros, tmp_path):
+    """The chunk close waits for the executor (a guard condition), not in the publish of
+    the report: after it, the bag's chunks hold every message written before."""
+    from stage_contract import cdr as codec
+    from diagnostic_msgs.msg import DiagnosticArray
+    here = ros.node("drive")
+    commands = here.create_publisher(AxisCommand, topics.command_topic("x"),
+                                     topic_qos(topics.command_topic("x")))
+    reports = here.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                    topic_qos(topics.DIAGNOSTICS))
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[here])
+    for tick in range(1500):                          # > 64 KiB of commands
+        commands.publish(command_bytes(tick))
+    storage = recorder.writer.storage
+    assert storage.chunk.bio.tell() > 64 * 1024 and not storage.chunks   # deferred: still open
+    reports.publish(codec.encode_diagnostics(1500 * 1_000_000, [(0, "drive", "ok", "hw", {})]))
+    assert not storage.chunks                         # not in the publisher's call
+    assert ros.spin_until(lambda: len(storage.chunks) == 1)
+    assert storage.chunk.bio.tell() == 0
+    recorder.close()
+    assert [m.tick for t, _, m in read_messages(tmp_path / "bag")
+            if t == topics.command_topic("x")] == list(range(1500))

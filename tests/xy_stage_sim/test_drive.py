@@ -185,3 +185,17 @@ def test_simulated_axes_hold_the_currents_and_read_the_encoders():
     assert axes.measured["x"] == pytest.approx(axes.positions()[0], abs=1e-5)
     assert not axes.at_rest()
     assert axes.current_limits() == [values["x.current_limit"], values["y.current_limit"]]
+
+
+def test_percentiles_are_numpys_linear_ones():
+    """percentiles_us (plain Python, for the live reports) against numpy.percentile."""
+    import numpy as np
+    rng = np.random.default_rng(7)
+    for size in (1, 2, 3, 10, 99, 250, 1001):
+        samples = [int(v) for v in rng.integers(10_000, 3_000_000, size)]
+        p50, p99, worst = drive.percentiles_us(samples, 1e-3)
+        scaled = np.asarray(samples, dtype=float) * 1e-3
+        np.testing.assert_allclose([p50, p99, worst],
+                                   [*np.percentile(scaled, (50, 99)), scaled.max()], rtol=1e-12)
+    assert drive.percentiles_us([]) == (None, None, None)
+    assert drive.percentiles_us([5, 1, 3]) == (3.0, 4.96, 5.0)

@@ -41,8 +41,11 @@ class RecorderNode(Node):
     def __init__(self, bag_path: Path, sink=None, taps=(), **kwargs):
         super().__init__(topics.RECORDER_NODE, **kwargs)
         self.bag_path = Path(bag_path)
-        # chunks close when /diagnostics comes: the drives send it in the quiet time after a
-        # tick's answers, so a chunk close (0.1-0.5 ms) never sits between a state and them
+        # chunks close after /diagnostics came: the drives send it in the quiet time after a
+        # tick's answers, so a chunk close (0.1-0.5 ms) never sits between a state and them.
+        # Not in the publisher's call (a tapped drive publishes it from its own callback):
+        # a task of the executor, which runs it after the events queued before it (this
+        # rclpy's EventsExecutor has no guard conditions)
         self.writer = open_bag_writer(self.bag_path, defer_chunk_close=True)
         self.sink = sink
         self.counts: dict[str, int] = {}
@@ -80,11 +83,11 @@ class RecorderNode(Node):
                 return
             try:
                 write(connection, stamp_of_cdr(data), data)
-                if quiet:
-                    self.writer.close_full_chunk()
             except OSError as exc:
                 self.fail(exc)
                 return
+            if quiet:
+                self.close_chunk_soon()
             counts[topic] += 1
             if to_sink:
                 self.sink.add(topic, data)
@@ -93,6 +96,24 @@ class RecorderNode(Node):
     def publisher_counts(self) -> dict[str, int]:
         """Publishers of each recorded topic on the graph (this process's and others')."""
         return {topic: self.count_publishers(topic) for topic in self.record}
+
+    def close_chunk_soon(self) -> None:
+        """Close the open chunk if it is full, once the executor has run what is queued
+        (at once when this node is not in an executor)."""
+        executor = self.executor
+        if executor is None:
+            self.close_full_chunk()
+        else:
+            executor.create_task(self.close_full_chunk)
+
+    def close_full_chunk(self) -> None:
+        """Close the open chunk if it is full (deferred: ``close_chunk_soon``)."""
+        if self.closed or self.error is not None:
+            return
+        try:
+            self.writer.close_full_chunk()
+        except OSError as exc:
+            self.fail(exc)
 
     def fail(self, exc: OSError) -> None:
         """Stop recording after a failed write (``close`` still tries to finish the bag)."""

@@ -26,7 +26,6 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from stage_contract import topics
 from stage_contract.kernels import specialised
@@ -271,12 +270,24 @@ class SimulatedAxes:
 # ------------------------------------------------------------------ statistics
 
 def percentiles_us(samples, scale: float = 1.0) -> tuple[float | None, float | None, float | None]:
-    """p50, p99 and max of ``samples * scale`` [us]; Nones when there are none."""
-    values = np.asarray(samples, dtype=float) * scale
-    if not values.size:
+    """p50, p99 and max of ``samples * scale`` [us]; Nones when there are none.
+
+    Linear interpolation between the closest ranks, as ``numpy.percentile``'s default;
+    in plain Python because the live reports work out two of them on the spinning thread
+    every 100 ticks: 16 us for 250 samples, where numpy took ~100 us."""
+    values = sorted(samples)
+    if not values:
         return None, None, None
-    p50, p99 = np.percentile(values, (50, 99))
-    return float(p50), float(p99), float(values.max())
+    last = len(values) - 1
+
+    def at(fraction: float) -> float:
+        rank = fraction * last
+        low = int(rank)
+        high = min(low + 1, last)
+        return float(values[low] * scale + (values[high] * scale - values[low] * scale)
+                     * (rank - low))
+
+    return at(0.50), at(0.99), float(values[-1] * scale)
 
 
 class TickStatistics:
