@@ -142,7 +142,8 @@ def verdict(row: dict) -> list[str]:
         misses.append("rtt p50")
     if (b["drive_round_trip_p99_us"] or 1e9) > RTT_P99_US:
         misses.append("rtt p99")
-    late = max(b["late_or_missing_rate"] or 1.0, b["drive_stale_rate"] or 0.0)
+    late = max(1.0 if b["late_or_missing_rate"] is None else b["late_or_missing_rate"],
+               b["drive_stale_rate"] or 0.0)       # (a rate of 0.0 is met, None is not)
     if late > LATE_RATE:
         misses.append("late")
     if b["ATE_um"] is None or sim["ATE_um"] is None or b["ATE_um"] > ATE_RATIO * sim["ATE_um"]:
