@@ -49,6 +49,16 @@ def test_at_the_contour_start_no_approach_and_the_setpoints_of_today(harness):
     assert got[300].last and not any(got[k].last for k in range(300))
 
 
+def test_the_contour_table_is_made_when_the_planner_starts_not_on_the_first_state(harness):
+    """Its ~5 ms (a 10 s contour) on the first state's callback stalled the first real-time
+    deadline: the streamed segment shares the table made at start, rows and all."""
+    planner, got = stream(harness, SHORT, (0.0, 0.0))
+    made_at_start = planner.contour_segment
+    assert planner.segments[-1].rows is made_at_start.rows and len(made_at_start.rows) == 301
+    assert planner.segments[-1].start_tick == 0 and made_at_start.start_tick == 0
+    assert sorted(got) == list(range(301))
+
+
 def test_within_the_tolerance_no_approach(harness):
     _, got = stream(harness, SHORT, (3e-6, -3e-6))            # 3 um < 10 um
     assert {m.contour for m in got.values()} == {"star"} and sorted(got)[0] == 0

@@ -62,11 +62,17 @@ class Segment:
 
     def __init__(self, name: str, table: np.ndarray, start_tick: int, end_point):
         self.name = name
-        self.rows = table.tolist()         # rows as Python floats: what a setpoint carries
+        # rows as Python floats: what a setpoint carries
+        self.rows = table.tolist() if isinstance(table, np.ndarray) else table
         self.encoder = cdr.SetpointEncoder(name)
         self.start_tick = start_tick
         self.end_tick = start_tick + len(self.rows) - 1
         self.end_point = np.asarray(end_point, dtype=float)
+
+    def starting_at(self, start_tick: int) -> Segment:
+        """The same setpoints streamed from ``start_tick`` on (a new object: the tables
+        are shared, never changed)."""
+        return Segment(self.name, self.rows, start_tick, self.end_point)
 
     @classmethod
     def of_contour(cls, contour, start_tick: int, sample_time: float, shift=(0.0, 0.0)):
@@ -98,6 +104,9 @@ class PlannerNode(Node):
             name = self.get_fully_qualified_name()
             self.destroy_node()
             raise ApproachError(f"{name}: {problem}")
+        # the contour's setpoint table, made now: for a 10 s contour it takes ~5 ms, which
+        # on the first state's callback stalled the first real-time deadline
+        self.contour_segment = Segment.of_contour(self.contour, 0, self.sample_time)
         self.segments: list[Segment] = []
         self.active = 0                     # the segment being streamed
         self.queued: list = []
@@ -170,7 +179,7 @@ class PlannerNode(Node):
             self.segments.append(Segment(APPROACH_CONTOUR, approach[:-1], start,
                                          self.contour.start))
             start += len(approach) - 1
-        self.segments.append(Segment.of_contour(self.contour, start, self.sample_time))
+        self.segments.append(self.contour_segment.starting_at(start))
 
     def on_state(self, data: bytes) -> None:
         if self.refused:
