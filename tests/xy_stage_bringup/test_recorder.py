@@ -97,3 +97,16 @@ def test_a_full_chunk_closes_after_diagnostics_once_the_executor_gets_to_it(ros,
     recorder.close()
     assert [m.tick for t, _, m in read_messages(tmp_path / "bag")
             if t == topics.command_topic("x")] == list(range(1500))
+
+
+def test_a_lifecycle_publisher_is_not_tapped_but_subscribed(ros, tmp_path):
+    """A LifecyclePublisher drops what it is given while inactive: the recorder must see
+    what went out, so it subscribes to it instead."""
+    from rclpy.lifecycle import LifecycleNode
+    managed = ros.add(LifecycleNode, node_name="managed")
+    managed.create_lifecycle_publisher(AxisCommand, topics.command_topic("x"),
+                                       topic_qos(topics.command_topic("x")))
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[managed])
+    assert topics.command_topic("x") not in recorder.tapped
+    assert topics.command_topic("x") in recorder.subscriptions_by_topic
+    recorder.close()

@@ -29,6 +29,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.serialization import serialize_message
 
 from stage_contract import topics
@@ -62,7 +63,8 @@ class RecorderNode(Node):
         self.tapped: set[str] = set()
         for node in taps:
             for publisher in node.publishers:
-                if publisher.topic_name in self.record:
+                # plain publishers only: a LifecyclePublisher may drop what it is given
+                if publisher.topic_name in self.record and type(publisher) is Publisher:
                     tap_publisher(publisher, self.record[publisher.topic_name])
                     self.tapped.add(publisher.topic_name)
         self.subscriptions_by_topic = {
