@@ -6,8 +6,8 @@ definitions. The bag timestamp of a message is its own stamp (t_k), so a lockste
 gives the same bag contents every time. How the bytes reach it:
 
 - **Publishers in this process** (``taps``: the graph's own nodes when it runs in one
-  process): each of their publishers of a recorded topic hands the recorder what it
-  publishes, as it publishes it (``tap_publisher``), as a rosbag2 recorder composed into
+  process): each of their (plain, not lifecycle) publishers of a recorded topic hands the
+  recorder what it publishes, as it publishes it (``tap_publisher``), as a rosbag2 recorder composed into
   the same process gets its messages by intra-process delivery. The topics still go out on
   DDS (``ros2 topic echo`` sees the same messages); what is saved is a DDS delivery and an
   executor event per message, 7 a tick, on the one thread that runs the graph.
