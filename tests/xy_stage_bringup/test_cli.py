@@ -98,6 +98,8 @@ def no_ros(monkeypatch):
     (["--drive-timeout", "0"], "--drive-timeout: 0 must be a finite"),
     (["--drive-timeout", "nan"], "--drive-timeout: nan must be a finite"),
     (["--drive-timeout", "20"], "outside the bridge's 0.001..10 s"),
+    (["--rt-priority", "100"], "--rt-priority: expected a real-time priority 1-99"),
+    (["--rt-priority", "fifo"], "--rt-priority: expected a real-time priority 1-99"),
     (["--rerun", "/dev/null/x"], "'/dev/null/x': give file, none, spawn, or a viewer URL"),
     (["--rerun", "http://127.0.0.1:9876/proxy"], "give file, none, spawn"),
     (["--rerun", "rerun+http://127.0.0.1:9876"], "give file, none, spawn"),
@@ -382,6 +384,8 @@ def test_batch_json_that_cannot_be_written_is_refused_first(target, message, cap
     (["--port", "0", "--drive-id", ""], "1-16 printable ASCII"),
     (["--port", "0", "--drive-id", "achse-ü"], "1-16 printable ASCII"),
     (["--port", "0", "--contour", "hexagon"], "invalid choice: 'hexagon'"),
+    (["--port", "0", "--rt-priority", "100"], "real-time priority 1-99 (0: normal"),
+    (["--port", "0", "--rt-priority", "-1"], "real-time priority 1-99 (0: normal"),
 ])
 def test_drive_emulator_options_are_checked(argv, message, capsys):
     with pytest.raises(SystemExit) as info:
