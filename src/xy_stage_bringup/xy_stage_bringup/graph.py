@@ -300,7 +300,7 @@ class Graph:
             if not self.deferred:
                 new.append(self.planner)
         # in one process the recorder taps the nodes' publishers (no DDS delivery to it)
-        here = [] if opts.processes else [*new, *([self.planner] if self.planner not in new else [])]
+        here = [] if opts.processes else new + ([] if self.planner in new else [self.planner])
         self.recorder = RecorderNode(bag_path, sink, taps=here)
         new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)

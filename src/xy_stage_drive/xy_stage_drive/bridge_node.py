@@ -179,8 +179,9 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
         self.diag_period = -1           # tick // diag_every of the last report
         # while the controllers answer, a report goes out once the state of its tick is
         # answered and the next state is not due soon, never between a state and its
-        # answers (a report costs ~0.2-0.4 ms of the spinning thread: it delayed 1 % of
-        # the answers by as much)
+        # answers (a report cost ~0.2-0.4 ms of the spinning thread with message objects and
+        # numpy percentiles, and delayed 1 % of the answers by as much; as CDR bytes with
+        # plain percentiles ~0.1 ms)
         self.diagnostics_due = False
         self.diagnostics_due_ns = 0
         self.prepared_report: tuple[str, str, dict] | None = None
@@ -638,8 +639,8 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
         self.publish_pending()         # a state held back for this answer: out now
         if self.diagnostics_due and \
                 self.next_due_ns - time.monotonic_ns() > self.DIAGNOSTICS_SLACK_S * 1e9:
-            # before the next state is due, in two halves of ~0.15 ms: the report after
-            # one answer, the message after the next
+            # before the next state is due, in two halves: the report after one answer,
+            # the message after the next
             if self.prepared_report is None:
                 self.prepared_report = self.report()
             else:

@@ -80,7 +80,7 @@ class StageNode(ManagedDrive, LifecycleNode):
         self.max_ticks = p["max_ticks"]        # 0: no end
         # Real time: the diagnostics of a tick go out once both axes have answered it, in
         # the idle time before the next deadline, not between its state and the answers
-        # (building, recording and reading them costs a few hundred us); on_watchdog
+        # (building, recording and reading them costs ~0.1 ms); on_watchdog
         # sends them anyway when none went out for 100 ms
         self.diagnostics_due = False
 
