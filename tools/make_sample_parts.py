@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""Write the sample parts of config/toolpaths/ (deterministic: the same bytes every run).
+"""Write the sample parts of config/toolpaths/ (deterministic: the same bytes every run on
+one machine; between machines the last digit of a gear spline's control point may differ,
+as ezdxf fits the splines with a linear solve in numpy, whose BLAS kernels depend on the CPU).
 
 - ``gear.dxf``: a 12-tooth spur gear outline (module 2 mm, 20 deg pressure angle): root
   ARCs, radial LINEs from the root to the base circle, involute flanks as SPLINEs through
