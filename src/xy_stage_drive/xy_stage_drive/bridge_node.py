@@ -372,11 +372,23 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
             self.next_due_ns <= now_ns < self.next_due_ns + 2 * self.sample_ns
 
     def on_grid(self) -> None:
-        """``grid_timer``'s call: wait for the state due (if it is due soon), serve the
-        socket, start polling if the state is not there yet, and keep the grid's phase on
-        the drive's."""
-        if self.running and self.arrival_ns is not None:
+        """``grid_timer``'s call: keep the grid's phase on the drive's, wait for the state
+        due (if it is due soon), serve the socket, and start polling if the state is not
+        there yet. The bookkeeping comes before the wait: once the state is published the
+        callback returns at once, as the controllers' callbacks wait behind it (one thread
+        spins the graph)."""
+        if not self.running:
+            return
+        now = time.monotonic_ns()
+        if self.diagnostics_due and now - self.diagnostics_due_ns > self.DIAGNOSTICS_LATE_S * 1e9:
+            self.publish_diagnostics()          # no answer with time to spare since
             now = time.monotonic_ns()
+        until = self.grid_timer.time_until_next_call()
+        if until is not None:
+            period = self.grid_period_ns(now + until)
+            if period != self.grid_timer.timer_period_ns:
+                self.grid_timer.timer_period_ns = period
+        if self.arrival_ns is not None:
             due = self.arrival_ns + (self.drive_tick + 1) * self.sample_ns
             until = due + int(self.ARRIVAL_WAIT_S * 1e9) - now
             if 0 < until <= int((self.GRID_EARLY_S + self.ARRIVAL_WAIT_S) * 2e9):
@@ -384,20 +396,9 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
                 if readable:
                     self.read_states()
         self.service()
-        if not self.running:
-            return
-        if self.diagnostics_due and \
-                time.monotonic_ns() - self.diagnostics_due_ns > self.DIAGNOSTICS_LATE_S * 1e9:
-            self.publish_diagnostics()          # no answer with time to spare since
-        now = time.monotonic_ns()
-        if not self.polling and self.overdue(now):
+        if self.running and not self.polling and self.overdue(time.monotonic_ns()):
             self.polling = True
             self.poll_timer.reset()
-        until = self.grid_timer.time_until_next_call()
-        if until is not None:
-            period = self.grid_period_ns(now + until)
-            if period != self.grid_timer.timer_period_ns:
-                self.grid_timer.timer_period_ns = period
 
     polling = False
 
