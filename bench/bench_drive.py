@@ -8,7 +8,10 @@
    ``xystage drive-emulator --contour C`` + ``xystage run --drive udp://...``), and right
    after it the simulated stage in real time, each pair after 2 s of a bare Python 1 kHz
    loop (absolute deadlines, time.sleep until the deadline) as the floor of what the
-   machine's scheduler allows at that moment. Reported per run: fault, the drive's round
+   machine's scheduler allows at that moment, and the Python speed of the machine then
+   (bench_graph.python_speed_us: a fixed pure-Python statement's time, which the real-time
+   figures follow; it varies by 1.7x within an hour on a shared VM). Reported per run:
+   fault, the drive's round
    trip (state sent -> its command received, measured by the drive), command latency
    through the graph, late-or-missing commands (the bridge's: states it got no answer to;
    the drive's: deadlines it served without the answer to the state before, which also
@@ -37,7 +40,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_graph import deadline_loop_baseline  # noqa: E402
+from bench_graph import deadline_loop_baseline, python_speed_us  # noqa: E402
 
 from stage_contract.runtime import DEFAULT_RT_PRIORITY, realtime_thread  # noqa: E402
 from xy_stage_bringup.ros_env import isolate  # noqa: E402
@@ -102,15 +105,16 @@ def contour_matrix(work: Path, contours, laws) -> list[dict]:
     rows = []
     for contour in contours:
         for law in laws:
+            speed = python_speed_us()                # the machine's Python speed now
             with realtime_thread(RT_PRIORITY):      # as the graph's loop and the emulator
                 floor = deadline_loop_baseline(2.0)
             bridge = one_run(work, contour, law, "udp")
             sim = one_run(work, contour, law, "sim")
             rows.append({"contour": contour, "law": law, "floor": floor, "bridge": bridge,
-                         "sim": sim})
+                         "sim": sim, "python_speed_us": speed})
             print(f"  {contour:<9} {law:<5}: " + run_line("bridge", bridge) + "; "
-                  + run_line("sim", sim) + f"; floor miss {100 * floor['deadline_miss_rate']:.2f} %",
-                  flush=True)
+                  + run_line("sim", sim) + f"; floor miss {100 * floor['deadline_miss_rate']:.2f} %"
+                  f"; Python speed {speed:.1f} us", flush=True)
     return rows
 
 
@@ -155,8 +159,8 @@ def table(rows: list[dict]) -> str:
     """A markdown table: absolute numbers of the bridge, its ratios to the simulated stage."""
     head = ("| contour | law | fault | rtt p50 / p99 [ms] | latency p50 / p99 [ms] bridge (sim) | "
             "late+missing [%] bridge / drive (sim) | ATE [µm] bridge / sim = ratio | "
-            "floor misses [%] | targets missed |")
-    lines = [head, "|" + "---|" * 9]
+            "floor misses [%] | Python speed [µs] | targets missed |")
+    lines = [head, "|" + "---|" * 10]
     for row in rows:
         b, s, floor = row["bridge"], row["sim"], row["floor"]
         ratio = (b["ATE_um"] / s["ATE_um"]) if b["ATE_um"] and s["ATE_um"] else None
@@ -169,7 +173,8 @@ def table(rows: list[dict]) -> str:
             f"{_f(b['late_or_missing_rate'], 100, 2)} / {_f(b['drive_stale_rate'], 100, 2)} "
             f"({_f(s['late_or_missing_rate'], 100, 2)}) | "
             f"{_f(b['ATE_um'], 1, 1)} / {_f(s['ATE_um'], 1, 1)} = {_f(ratio, 1, 2)} | "
-            f"{_f(floor['deadline_miss_rate'], 100, 2)} | {', '.join(verdict(row)) or 'none'} |")
+            f"{_f(floor['deadline_miss_rate'], 100, 2)} | {_f(row.get('python_speed_us'), 1, 1)} | "
+            f"{', '.join(verdict(row)) or 'none'} |")
     return "\n".join(lines)
 
 

@@ -25,6 +25,7 @@ import statistics
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 from stage_contract.runtime import DEFAULT_RT_PRIORITY, realtime_thread
@@ -52,6 +53,18 @@ def deadline_loop_baseline(seconds: float = 10.0, period_ns: int = 1_000_000) ->
             "wake_p99_us": late[int(len(late) * 0.99)] / 1e3}
 
 
+SPEED_STATEMENT = "sum(i * i for i in range(100))"
+
+
+def python_speed_us(repeats: int = 5, loops: int = 2000) -> float:
+    """The time of a fixed pure-Python statement (``SPEED_STATEMENT``), best of
+    ``repeats``, in us: how fast this machine runs Python at this moment. A yardstick
+    beside the real-time figures, which follow it: on the 2-core VMs of this project it was
+    ~4 us on one machine and 9.7-16.6 us on another within one hour, nothing else running."""
+    timer = timeit.Timer(SPEED_STATEMENT)
+    return min(timer.repeat(repeats, loops)) / loops * 1e6
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--contour", default="star")
@@ -71,7 +84,7 @@ def main() -> None:
 
     preset = load_preset("reference")
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
-    rows = {key: [] for key in ("F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
+    rows = {key: [] for key in ("speed", "F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
                                 "baseline", "baseline_normal")}
     scheduling = {}
     outcomes: list[str] = []      # runs that did not finish: counted and said
@@ -93,6 +106,7 @@ def main() -> None:
 
     try:
         for _ in range(args.repeats):
+            rows["speed"].append(python_speed_us())
             rows["F0"].append(measure_floor(False, args.floor_ticks)["tick_us"])
             rows["F0raw"].append(measure_floor(False, args.floor_ticks, raw=True)["tick_us"])
             s = project("lockstep", False, "lockstep")
@@ -110,6 +124,8 @@ def main() -> None:
     med = statistics.median
     print(f"contour {args.contour}, controller {args.controller}, 10 s at 1 kHz, every topic "
           f"recorded; {args.repeats} interleaved repeats, {os.cpu_count()} cores; medians")
+    print(f"Python speed (`{SPEED_STATEMENT}`, best of 5 x 2000) before each repeat: "
+          + ", ".join(f"{v:.1f}" for v in rows["speed"]) + " us")
     print()
     print("| graph | floor [us/tick] | project [us/tick] | project / floor | RTF |")
     print("|---|---:|---:|---:|---:|")
