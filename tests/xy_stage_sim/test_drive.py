@@ -173,6 +173,15 @@ def test_the_report_reads_back_what_a_drive_publishes():
     assert not empty.finished and empty.fault == "" and empty.fault_tick is None
 
 
+@pytest.mark.parametrize("value", [0, -3, 12345678901234, 0.5, -1e-05, 2.5e+20, math.inf,
+                                   -math.inf, None, True, "text"])
+def test_a_reported_statistic_reads_back_as_the_value_sent(value):
+    back = drive.parse_report({"ticks": str(value)}).statistics["ticks"]
+    assert type(back) is (str if value is None or isinstance(value, (bool, str)) else type(value))
+    assert back == (str(value) if value is None or isinstance(value, bool) else value)
+    assert math.isnan(drive.parse_report({"ticks": "nan"}).statistics["ticks"])
+
+
 def test_simulated_axes_hold_the_currents_and_read_the_encoders():
     values = dict(load_preset("reference").nodes["/stage"])
     axes = drive.SimulatedAxes(values, values["sample_time"], values["substeps"])

@@ -415,12 +415,15 @@ def status_line(fault: str, enabled: bool, finished: bool,
 
 
 def _number(text: str):
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
+    """A reported statistic's value: an int, a float, or the text itself (e.g. "None").
+    Digits are tested first: an ``int()`` of a float's text raises (~3 us each, ~20 values
+    a report on the graph's thread)."""
+    if text.lstrip("-").isdigit():
+        return int(text)
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def _tick(text: str | None) -> int | None:
