@@ -59,8 +59,8 @@ SPEED_STATEMENT = "sum(i * i for i in range(100))"
 def python_speed_us(repeats: int = 5, loops: int = 2000) -> float:
     """The time of a fixed pure-Python statement (``SPEED_STATEMENT``), best of
     ``repeats``, in us: how fast this machine runs Python at this moment. A yardstick
-    beside the real-time figures, which follow it: on the 2-core VMs of this project it was
-    ~4 us on one machine and 9.7-16.6 us on another within one hour, nothing else running."""
+    beside the real-time figures, which follow it: on one 2-core VM of this project it went
+    from 9.7 to 16.6 us within an hour, nothing else running (docs/drive_timing.md)."""
     timer = timeit.Timer(SPEED_STATEMENT)
     return min(timer.repeat(repeats, loops)) / loops * 1e6
 
