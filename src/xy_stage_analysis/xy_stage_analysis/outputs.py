@@ -9,8 +9,8 @@ from __future__ import annotations
 import contextlib
 import datetime
 import os
+import secrets
 import shutil
-import signal
 import tempfile
 from pathlib import Path
 
@@ -93,17 +93,13 @@ def check_new_file(path: Path, what: str) -> Path:
     return target
 
 
-def _make_parents(folder: Path) -> list[Path]:
-    """Create ``folder`` and its missing parents; returns those made, outermost first."""
+def _missing_parents(folder: Path) -> list[Path]:
+    """``folder`` and those of its parents that do not exist, outermost first."""
     missing = []
     while not folder.exists() and folder != folder.parent:
         missing.append(folder)
         folder = folder.parent
-    made = []
-    for directory in reversed(missing):
-        directory.mkdir()
-        made.append(directory)
-    return made
+    return missing[::-1]
 
 
 def _public(path: Path) -> None:
@@ -118,21 +114,22 @@ def staged_folder(out: Path):
     error they become ``out``: a new folder is renamed into place, and into an existing
     empty folder (a mount point, say) the files are moved one by one. On any failure,
     Ctrl-C and SIGTERM included, everything written is removed, and so are the parent
-    folders made for it: nothing is left under the name the user gave."""
+    folders made for it: nothing is left under the name the user gave.
+
+    Every folder it makes is named before it is made, inside the ``try`` that removes it:
+    a signal's KeyboardInterrupt can come between any two bytecodes (Python runs the
+    handler in the main thread whichever thread the signal reached, so blocking it in one
+    thread does not keep it out), and one after a ``mkdir`` returned but before its result
+    was stored would leave that folder behind."""
     out = Path(out)
-    made = _make_parents(out.parent)
     existing = out.is_dir()
-    # no signal between the mkdir and `work =`: it would leave the folder behind
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    made = _missing_parents(out.parent)
+    # 128 random bits: no other folder has this name (mkdtemp's retry is not needed)
+    work = (out if existing else out.parent) / f".{out.name}.{secrets.token_hex(16)}.part"
     try:
-        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".part",
-                                     dir=out if existing else out.parent))
-    except BaseException:
-        _remove_made(made)
-        raise
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-    try:
+        for directory in made:
+            directory.mkdir(exist_ok=True)
+        work.mkdir(mode=0o700)
         _public(work)
         yield work
         if existing:
