@@ -7,31 +7,28 @@ from __future__ import annotations
 import errno
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 NO_SPACE_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` whole or not at all (a partial write is removed)."""
+    """Write ``data`` to ``path`` whole or not at all (a partial write is removed). The
+    temporary file is named before it is made, inside the ``try`` that removes it: an
+    interrupt between any two bytecodes (a signal's KeyboardInterrupt) leaves nothing."""
     path = Path(path)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part",
-                                         dir=path.parent)
+    # 128 random bits: no other file has this name; created exclusively ("x"), readable as
+    # the umask allows (results are not private)
+    temporary = path.parent / f".{path.name}.{secrets.token_hex(16)}.part"
     try:
-        with os.fdopen(handle, "wb") as f:
+        with open(temporary, "xb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)      # mkstemp makes it 0600; results are not private
         os.replace(temporary, path)
     except BaseException:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
+        temporary.unlink(missing_ok=True)
         raise
     return path
 
