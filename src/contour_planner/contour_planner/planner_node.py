@@ -2,9 +2,7 @@
 
 On every ``/joint_states`` of tick k it publishes the setpoints up to tick k + ``window``
 (position, velocity and acceleration of both axes, from ``contour_planner.contours``), so a
-controller never waits on it. That top-up is an executor task (``top_up``): in a graph of
-one process it runs after the callbacks already queued, the controllers' commands for tick
-k among them, not between the state and its answer. The first tick it sees (plus ``lead_ticks``) starts the
+controller never waits on it. The first tick it sees (plus ``lead_ticks``) starts the
 run. If the measured position of that tick is more than ``approach_tolerance`` from the
 contour's start (and ``approach`` is on), an approach move comes first
 (``contour_planner.approach``: jerk-limited, at rest on the start), its setpoints marked
@@ -202,27 +200,7 @@ class PlannerNode(Node):
                 return
             self.time_origin_ns = stamp_ns - tick * self.sample_ns
             self.next_tick = start
-        horizon = tick + self.values["window"]
-        if self.horizon is not None:            # a top-up is queued already: it goes as far
-            self.horizon = max(self.horizon, horizon)
-            return
-        executor = self.executor
-        if executor is None:                    # not spun by an executor: at once
-            self.publish_until(horizon)
-            return
-        self.horizon = horizon
-        executor.create_task(self.top_up)
-
-    horizon: int | None = None      # how far the queued top-up publishes (None: none queued)
-
-    def top_up(self) -> None:
-        """The queued top-up (``on_state``): the setpoints up to ``horizon``. Behind the
-        callbacks queued when the state came, so the setpoints' deliveries (two controllers,
-        the stage, the recorder) do not stand between a state and its commands; the window
-        keeps the controllers ``window`` ticks ahead all the same."""
-        horizon, self.horizon = self.horizon, None
-        if horizon is not None:
-            self.publish_until(horizon)
+        self.publish_until(tick + self.values["window"])
 
     def publish_until(self, horizon: int) -> None:
         while self.next_tick <= horizon:
