@@ -180,6 +180,8 @@ def test_a_reported_statistic_reads_back_as_the_value_sent(value):
     assert type(back) is (str if value is None or isinstance(value, (bool, str)) else type(value))
     assert back == (str(value) if value is None or isinstance(value, bool) else value)
     assert math.isnan(drive.parse_report({"ticks": "nan"}).statistics["ticks"])
+    for text in ("--5", "-", "²", ""):                  # not numbers: kept as they came
+        assert drive.parse_report({"ticks": text}).statistics["ticks"] == text
 
 
 def test_simulated_axes_hold_the_currents_and_read_the_encoders():

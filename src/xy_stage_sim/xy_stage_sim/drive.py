@@ -418,7 +418,8 @@ def _number(text: str):
     """A reported statistic's value: an int, a float, or the text itself (e.g. "None").
     Digits are tested first: an ``int()`` of a float's text raises (~3 us each, ~20 values
     a report on the graph's thread)."""
-    if text.lstrip("-").isdigit():
+    digits = text[1:] if text[:1] == "-" else text
+    if digits.isascii() and digits.isdigit():
         return int(text)
     try:
         return float(text)
