@@ -102,12 +102,6 @@ def _missing_parents(folder: Path) -> list[Path]:
     return missing[::-1]
 
 
-def _public(path: Path) -> None:
-    umask = os.umask(0)
-    os.umask(umask)
-    path.chmod(0o777 & ~umask)          # mkdtemp makes it 0700; results are not private
-
-
 @contextlib.contextmanager
 def staged_folder(out: Path):
     """Yield a temporary folder to write the results into; when the block ends without an
@@ -129,8 +123,7 @@ def staged_folder(out: Path):
     try:
         for directory in made:
             directory.mkdir(exist_ok=True)
-        work.mkdir(mode=0o700)
-        _public(work)
+        work.mkdir()                   # 0777 & ~umask: results are not private
         yield work
         if existing:
             moved = []
