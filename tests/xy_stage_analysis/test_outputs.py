@@ -1,49 +1,20 @@
-"""outputs.staged_folder and files.write_bytes_atomic: an interrupt at any point of their
-set-up leaves nothing behind.
-
-A signal's KeyboardInterrupt can come between any two bytecodes; instead of sending
-signals at random times (where they land differs from machine to machine), the sweep
-raises one at every bytecode of the set-up in turn, with an opcode trace."""
-import sys
-
+"""outputs.staged_folder: an interrupt at any bytecode of its set-up leaves nothing behind
+(the sweep: support/interrupts.py)."""
 import pytest
 
 from xy_stage_analysis.outputs import staged_folder
 
+from support.interrupts import interrupted_at
+
 SET_UP = staged_folder.__wrapped__.__code__       # the generator's code, before its yield
 
 
-class InterruptAt:
-    """A trace that raises KeyboardInterrupt at the ``n``-th bytecode run by ``code`` (the
-    set-up of ``staged_folder`` unless told), until ``inside`` is set."""
-
-    def __init__(self, n: int, code=SET_UP):
-        self.n, self.code, self.count, self.inside = n, code, 0, False
-
-    def __call__(self, frame, event, arg):
-        if frame.f_code is not self.code:
-            return None
-        frame.f_trace_opcodes = True
-        return self.local
-
-    def local(self, frame, event, arg):
-        if event == "opcode" and not self.inside:
-            self.count += 1
-            if self.count == self.n:
-                raise KeyboardInterrupt
-        return self.local
-
-
-def staged_under_trace(out, n: int) -> InterruptAt:
-    trace = InterruptAt(n)
-    sys.settrace(trace)
-    try:
-        with staged_folder(out) as work:
+def staged_under_trace(out, n: int):
+    def work(trace):
+        with staged_folder(out) as folder:
             trace.inside = True
-            (work / "result.txt").write_text("done")
-    finally:
-        sys.settrace(None)
-    return trace
+            (folder / "result.txt").write_text("done")
+    return interrupted_at(n, SET_UP, work)
 
 
 def test_an_interrupt_anywhere_in_the_set_up_leaves_nothing(tmp_path):
@@ -87,29 +58,3 @@ def test_an_error_in_the_block_removes_what_it_wrote(tmp_path):
             (work / "half.txt").write_text("half")
             raise RuntimeError("the work failed")
     assert list(tmp_path.iterdir()) == []
-
-
-def test_an_interrupt_anywhere_in_an_atomic_write_leaves_the_old_file_or_the_new(tmp_path):
-    """files.write_bytes_atomic: interrupted at any bytecode, the folder holds the old file
-    or the new one (an interrupt after the rename), never a .part."""
-    from xy_stage_analysis import files
-    n = 0
-    while True:
-        n += 1
-        folder = tmp_path / f"case-{n}"
-        folder.mkdir()
-        (folder / "summary.json").write_bytes(b"old")
-        trace = InterruptAt(n, files.write_bytes_atomic.__code__)
-        sys.settrace(trace)
-        try:
-            files.write_bytes_atomic(folder / "summary.json", b"new")
-        except KeyboardInterrupt:
-            assert [p.name for p in folder.iterdir()] == ["summary.json"], n
-            assert (folder / "summary.json").read_bytes() in (b"old", b"new"), n
-            continue
-        finally:
-            sys.settrace(None)
-        assert (folder / "summary.json").read_bytes() == b"new" and trace.count < n
-        assert [p.name for p in folder.iterdir()] == ["summary.json"]
-        break
-    assert n > 20
