@@ -243,6 +243,59 @@ def test_same_config_gives_the_same_bag(lockstep_runs, short_preset, tmp_path):
     assert bag_content(first / "bag") == bag_content(tmp_path / "again" / "bag")
 
 
+def test_an_outside_subscriber_hears_what_the_nodes_hand_each_other(short_preset, tmp_path):
+    """In one process the nodes deliver their messages to each other without DDS
+    (local_delivery); each still goes out on DDS: a typed subscriber of another context,
+    as `ros2 topic echo` is, hears the messages the bag holds."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from stage_contract.ros import topic_qos
+    from stage_interfaces.msg import AxisCommand, ContourSetpoint
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    observer = rclpy.create_node("observer", context=context)
+    heard = {topics.JOINT_STATES: [], topics.command_topic("x"): [], topics.SETPOINT: []}
+    for topic, kind in zip(heard, (JointState, AxisCommand, ContourSetpoint)):
+        observer.create_subscription(kind, topic, heard[topic].append, topic_qos(topic))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(observer)
+    done = threading.Event()
+
+    def spin():
+        while not done.is_set():
+            executor.spin_once(timeout_sec=0.02)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        summary = graph_run(short_preset, tmp_path / "run", controller="sat", rerun=None)
+    finally:
+        done.set()
+        spinner.join()
+        executor.shutdown()
+        observer.destroy_node()
+        rclpy.shutdown(context=context)
+    assert summary["outcome"] == "finished", summary
+    in_bag = {topic: {} for topic in heard}
+    for topic, stamp, msg in read_messages(tmp_path / "run" / "bag", set(heard)):
+        in_bag[topic][stamp] = msg
+    for topic, messages in heard.items():
+        assert messages, f"nothing heard on {topic}"
+        for msg in messages:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            recorded = in_bag[topic][stamp]
+            if topic == topics.JOINT_STATES:
+                assert list(msg.position) == list(recorded.position)
+            elif topic == topics.SETPOINT:
+                assert (msg.tick, msg.x, msg.y) == (recorded.tick, recorded.x, recorded.y)
+            else:
+                assert (msg.tick, msg.current) == (recorded.tick, recorded.current)
+
+
 def test_existing_output_is_never_overwritten(lockstep_runs, short_preset):
     _, out = lockstep_runs["afsmc"]
     before = (out / "summary.json").read_text()
@@ -259,8 +312,8 @@ def test_one_process_per_node_gives_the_same_trajectory(lockstep_runs, short_pre
     batch = run_case(load_preset(short_preset), "star", "sat")
     np.testing.assert_array_equal(joint_positions(tmp_path / "multi" / "bag"),
                                   columns(batch.trace, "meas_x", "meas_y"))
-    # its recorder subscribes to every topic; in one process it taps the publishers
-    # instead: the same bag
+    # its nodes and recorder subscribe on DDS; in one process the publishers deliver to
+    # them instead (local_delivery): the same bag
     _, here = lockstep_runs["sat"]
     assert bag_content(tmp_path / "multi" / "bag") == bag_content(here / "bag")
 

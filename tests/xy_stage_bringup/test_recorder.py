@@ -1,13 +1,12 @@
-"""The recorder node: what it records from tapped publishers (one process) and from
-subscriptions (every other publisher), read back from the bag."""
+"""The recorder node: what it records from publishers in this process (delivered by
+``local_delivery``) and from subscriptions (every other publisher), read back from the bag."""
 import pytest
-from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
 
 from stage_contract import cdr, topics
 from stage_contract.ros import topic_qos
 from xy_stage_analysis.bag import read_messages
-from xy_stage_bringup.recorder import RecorderNode, tap_publisher
+from xy_stage_bringup.local_delivery import LocalDelivery, connect_publishers
+from xy_stage_bringup.recorder import RecorderNode
 from stage_interfaces.msg import AxisCommand
 
 from support.ros_harness import Harness
@@ -24,41 +23,25 @@ def command_bytes(tick: int) -> bytes:
     return cdr.CommandEncoder().encode(tick * 1_000_000, tick, 0.25 * tick, 0.5 * tick)
 
 
-def test_a_tapped_publisher_records_what_it_publishes_and_still_publishes_it(ros):
-    publisher_node, listener = ros.node("talker"), ros.node("listener")
-    pub = publisher_node.create_publisher(AxisCommand, topics.command_topic("x"),
-                                          topic_qos(topics.command_topic("x")))
-    heard, recorded = [], []
-    listener.create_subscription(AxisCommand, topics.command_topic("x"), heard.append,
-                                 topic_qos(topics.command_topic("x")), raw=True)
-    tap_publisher(pub, recorded.append)
-    assert ros.spin_until(lambda: pub.get_subscription_count() == 1)
-    data = command_bytes(7)
-    pub.publish(data)
-    typed = AxisCommand(tick=8, current=1.5)
-    pub.publish(typed)
-    assert ros.spin_until(lambda: len(heard) == 2)
-    assert heard[0] == recorded[0] == data             # bytes: on DDS and in the bag as given
-    # typed: serialised for the bag (padding bytes may differ: compare the messages)
-    assert deserialize_message(heard[1], AxisCommand) == typed
-    assert deserialize_message(recorded[1], AxisCommand) == typed
-    assert len(recorded) == 2
-    with pytest.raises(TypeError):
-        pub.publish(Clock())                                   # rclpy's own check stays
+def here_delivery(*nodes) -> LocalDelivery:
+    local = LocalDelivery()
+    connect_publishers(local, nodes, {t.name for t in topics.TOPICS})
+    return local
 
 
-def test_tapped_topics_are_not_subscribed_and_both_ways_end_in_the_bag(ros, tmp_path):
+def test_topics_published_here_are_not_subscribed_and_both_ways_end_in_the_bag(ros, tmp_path):
     here = ros.node("here")
     command_pub = here.create_publisher(AxisCommand, topics.command_topic("x"),
                                         topic_qos(topics.command_topic("x")))
-    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[here])
-    elsewhere = ros.node("elsewhere")                 # not tapped: reaches it on DDS
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", local=here_delivery(here))
+    elsewhere = ros.node("elsewhere")                 # not here: reaches it on DDS
     other_pub = elsewhere.create_publisher(AxisCommand, topics.command_topic("y"),
                                            topic_qos(topics.command_topic("y")))
-    assert recorder.tapped == {topics.command_topic("x")}
-    assert set(recorder.subscriptions_by_topic) == {t.name for t in topics.TOPICS} - recorder.tapped
+    assert recorder.local_topics == {topics.command_topic("x")}
+    assert set(recorder.subscriptions_by_topic) == ({t.name for t in topics.TOPICS}
+                                                    - recorder.local_topics)
     assert ros.spin_until(lambda: other_pub.get_subscription_count() == 1)
-    assert recorder.publisher_counts()[topics.command_topic("x")] == 1   # tapped, still counted
+    assert recorder.publisher_counts()[topics.command_topic("x")] == 1   # here, still counted
     for tick in range(5):
         command_pub.publish(command_bytes(tick))
         other_pub.publish(command_bytes(100 + tick))
@@ -85,7 +68,7 @@ def test_a_full_chunk_closes_after_diagnostics_once_the_executor_gets_to_it(ros,
                                      topic_qos(topics.command_topic("x")))
     reports = here.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                     topic_qos(topics.DIAGNOSTICS))
-    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[here])
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", local=here_delivery(here))
     for tick in range(1500):                          # > 64 KiB of commands
         commands.publish(command_bytes(tick))
     storage = recorder.writer.storage
@@ -99,14 +82,14 @@ def test_a_full_chunk_closes_after_diagnostics_once_the_executor_gets_to_it(ros,
             if t == topics.command_topic("x")] == list(range(1500))
 
 
-def test_a_lifecycle_publisher_is_not_tapped_but_subscribed(ros, tmp_path):
+def test_a_lifecycle_publisher_is_subscribed(ros, tmp_path):
     """A LifecyclePublisher drops what it is given while inactive: the recorder must see
     what went out, so it subscribes to it instead."""
     from rclpy.lifecycle import LifecycleNode
     managed = ros.add(LifecycleNode, node_name="managed")
     managed.create_lifecycle_publisher(AxisCommand, topics.command_topic("x"),
                                        topic_qos(topics.command_topic("x")))
-    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", taps=[managed])
-    assert topics.command_topic("x") not in recorder.tapped
+    recorder = ros.add(RecorderNode, bag_path=tmp_path / "bag", local=here_delivery(managed))
+    assert topics.command_topic("x") not in recorder.local_topics
     assert topics.command_topic("x") in recorder.subscriptions_by_topic
     recorder.close()

@@ -50,6 +50,8 @@ from xy_stage_analysis.presets import (TOOLPATH_FOLDER, Preset, PresetError, too
                                        write_parameter_file)
 from xy_stage_analysis.runs import trace_from_bag
 from xy_stage_bringup.drives import drive_kind
+from xy_stage_bringup.local_delivery import (LocalDelivery, connect_publishers,
+                                             connect_subscribers)
 from xy_stage_bringup.ros_env import DomainInUse, check_domain_id
 from xy_stage_sim.drive import DriveReport, parse_report
 
@@ -60,6 +62,9 @@ NODE_MODULES = {   # node name -> (python module, extra ROS args); /stage: the D
     "/y/controller": ("afsmc_controller.controller_node", ["-r", "__ns:=/y"]),
 }
 REALTIME_LEAD_TICKS = 200
+RECORDED_TOPICS = frozenset(entry.name for entry in topics.TOPICS)
+# in one process the planner's top-up waits until the commands answering a state are out
+PLANNER_LATER = frozenset({(f"/{topics.PLANNER_NODE}", topics.JOINT_STATES)})
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -161,10 +166,10 @@ def resolved_parameters(opts: RunOptions) -> dict:
     ticks = int(round(contour.duration / opts.preset.sample_time))
     lead = REALTIME_LEAD_TICKS if opts.mode == "realtime" else 0
     stage = nodes["/stage"]
-    # /joint_states goes to both controllers, the planner and (processes: in one process it
-    # taps the publishers) the recorder
+    # /joint_states goes to both controllers, the planner and the recorder on DDS; in one
+    # process to none of them on DDS (local_delivery)
     stage.update(mode=opts.mode, max_ticks=lead + ticks, auto_enable=False,
-                 expected_subscribers=4 if opts.processes else 3)
+                 expected_subscribers=4 if opts.processes else 0)
     planner = nodes["/planner"]
     planner.update(contour=opts.contour, lead_ticks=lead,
                    **{f"{a}.{k}": stage[f"{a}.{k}"] for a in topics.AXES
@@ -227,6 +232,7 @@ class Graph:
         self.stage = None
         self.planner = None
         self.recorder = None
+        self.local = None        # one process: the intra-process delivery (start)
         # the drive's state: from its /diagnostics, whether it runs in this process or not
         self.report = DriveReport()
         self.publisher_baseline: dict[str, int] = {}
@@ -299,9 +305,14 @@ class Graph:
             self.planner = PlannerNode()
             if not self.deferred:
                 new.append(self.planner)
-        # in one process the recorder taps the nodes' publishers (no DDS delivery to it)
-        here = [] if opts.processes else new + ([] if self.planner in new else [self.planner])
-        self.recorder = RecorderNode(bag_path, sink, taps=here)
+        if not opts.processes:
+            # the nodes hand each other the topics they publish (intra-process; DDS still
+            # carries every message for every reader outside: local_delivery)
+            self.local = LocalDelivery(defer=self.executor.create_task)
+            connect_publishers(self.local, new if self.planner in new else [*new, self.planner],
+                               RECORDED_TOPICS)
+            connect_subscribers(self.local, new, later=PLANNER_LATER)
+        self.recorder = RecorderNode(bag_path, sink, local=self.local)
         new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
@@ -317,6 +328,8 @@ class Graph:
             self.start_processes(only="/planner")
             return
         self.nodes.append(self.planner)
+        if self.local is not None:
+            connect_subscribers(self.local, [self.planner], later=PLANNER_LATER)
         if self.spinning:
             self.executor.add_node(self.planner)
 

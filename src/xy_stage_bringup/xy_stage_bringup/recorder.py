@@ -5,20 +5,21 @@ deserialisation on the hot path), with the offered QoS profiles and the message
 definitions. The bag timestamp of a message is its own stamp (t_k), so a lockstep run
 gives the same bag contents every time. How the bytes reach it:
 
-- **Publishers in this process** (``taps``: the graph's own nodes when it runs in one
-  process): each of their (plain, not lifecycle) publishers of a recorded topic hands the
-  recorder what it publishes, as it publishes it (``tap_publisher``), as a rosbag2 recorder composed into
-  the same process gets its messages by intra-process delivery. The topics still go out on
-  DDS (``ros2 topic echo`` sees the same messages); what is saved is a DDS delivery and an
-  executor event per message, 7 a tick, on the one thread that runs the graph.
+- **Publishers in this process** (``local``: the graph's own nodes when it runs in one
+  process, wired by ``local_delivery``): their messages reach it from the publisher's
+  call, as a rosbag2 recorder composed into the same process gets its messages by
+  intra-process delivery, after the messages that answer the drive (``later``). The
+  topics still go out on DDS (``ros2 topic echo`` sees the same messages); what is saved
+  is a DDS delivery and an executor event per message, 7 a tick, on the one thread that
+  runs the graph.
 - **Every other topic** (all of them when the nodes run in processes of their own): a
   raw subscription with the topic's QoS.
 
 ``close()`` finishes the bag; the entrypoint calls it on SIGINT and SIGTERM too, so an
 interrupted run still leaves a readable bag. An existing output path is an error, never
 overwritten. An optional ``sink`` (the Rerun stream) gets the raw bytes of the topics it
-asks for. ``publisher_counts()`` counts every publisher of each topic on the graph, tapped
-or not, for the run's checks.
+asks for. ``publisher_counts()`` counts every publisher of each topic on the graph, in
+this process or not, for the run's checks.
 
 A write that fails (a full disk) does not raise inside the executor: the recorder stops
 recording, keeps the error in ``error`` and the run that owns it ends on it. The bag then
@@ -29,8 +30,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from rclpy.node import Node
-from rclpy.publisher import Publisher
-from rclpy.serialization import serialize_message
 
 from stage_contract import topics
 from stage_contract.ros import message_class, topic_qos
@@ -39,12 +38,12 @@ from xy_stage_analysis.bag_writer import open_bag_writer
 
 
 class RecorderNode(Node):
-    def __init__(self, bag_path: Path, sink=None, taps=(), **kwargs):
+    def __init__(self, bag_path: Path, sink=None, local=None, **kwargs):
         super().__init__(topics.RECORDER_NODE, **kwargs)
         self.bag_path = Path(bag_path)
         # chunks close after /diagnostics came: the drives send it in the quiet time after a
         # tick's answers, so a chunk close (0.1-0.5 ms) never sits between a state and them.
-        # Not in the publisher's call (a tapped drive publishes it from its own callback):
+        # Not in the publisher's call (a drive here publishes it from its own callback):
         # a task of the executor, which runs it after the events queued before it (this
         # rclpy's EventsExecutor has no guard conditions)
         self.writer = open_bag_writer(self.bag_path, defer_chunk_close=True)
@@ -60,18 +59,18 @@ class RecorderNode(Node):
             wants = sink is not None and entry.name in sink.topics
             self.record[entry.name] = self.recording_callback(connection, entry.name, wants)
             self.counts[entry.name] = 0
-        self.tapped: set[str] = set()
-        for node in taps:
-            for publisher in node.publishers:
-                # plain publishers only: a LifecyclePublisher may drop what it is given
-                if publisher.topic_name in self.record and type(publisher) is Publisher:
-                    tap_publisher(publisher, self.record[publisher.topic_name])
-                    self.tapped.add(publisher.topic_name)
+        # topics published in this process: delivered by ``local`` (no DDS subscription)
+        self.local_topics: set[str] = set()
+        if local is not None:
+            for topic, record in self.record.items():
+                if topic in local.published:
+                    local.subscribe(topic, record, later=True)
+                    self.local_topics.add(topic)
         self.subscriptions_by_topic = {
             entry.name: self.create_subscription(message_class(entry.type), entry.name,
                                                  self.record[entry.name],
                                                  topic_qos(entry.name), raw=True)
-            for entry in topics.TOPICS if entry.name not in self.tapped}
+            for entry in topics.TOPICS if entry.name not in self.local_topics}
 
     def recording_callback(self, connection, topic: str, to_sink: bool):
         """What records one topic's messages (CDR bytes): into the bag under their own stamp,
@@ -134,26 +133,3 @@ class RecorderNode(Node):
             sink, self.sink = self.sink, None
             sink.close()
 
-
-def tap_publisher(publisher, record) -> None:
-    """From now on ``publisher.publish(msg)`` also calls ``record(cdr_bytes)`` once the
-    message is out (the bytes it published; a typed message is serialised for it, the
-    rare case: lifecycle transitions, diagnostics). The publisher, its topic, type and
-    QoS are unchanged; the tap is this one object's ``publish``.
-
-    Bytes go straight to the publisher handle's ``publish_raw``, which is what rclpy's
-    ``Publisher.publish`` calls for bytes after its type checks and the handle's guard
-    against a concurrent destroy (~2 us of Python a call, 7 calls a tick). That guard is
-    not needed here: the graph's publishers live until the recorder is closed and
-    nothing spins any more (``Graph.shutdown``)."""
-    publish, publish_raw = publisher.publish, publisher.handle.publish_raw
-
-    def publish_and_record(msg) -> None:
-        if type(msg) is bytes:
-            publish_raw(msg)
-            record(msg)
-        else:
-            publish(msg)
-            record(serialize_message(msg))
-
-    publisher.publish = publish_and_record

@@ -556,18 +556,23 @@ class DriveBridgeNode(ManagedDrive, LifecycleNode):
             data = self.state_encoder.encode(self.origin_ns + state.tick * self.sample_ns,
                                              state.position, state.velocity,
                                              [force_constant * c for c in state.current])
-        self.state_pub.publish(data)      # first: the controllers are waiting for it
-        with self.lock:
             self.check_following_error(self.origin_ns // self.sample_ns + state.tick,
                                        state.position)
         period = state.tick // self.diag_every
+        report_now = False
         if period != self.diag_period or just_finished:
             self.diag_period = period
             if self.commands_flowing and self.enabled and not just_finished:
                 if not self.diagnostics_due:     # once a state is answered (on_command)
                     self.diagnostics_due, self.diagnostics_due_ns = True, time.monotonic_ns()
             else:
-                self.publish_diagnostics()
+                report_now = True
+        # Everything about this state is settled before it goes out: in one process the
+        # controllers may answer it, and on_command forward the answer, inside this call
+        # (xy_stage_bringup.local_delivery). Outside the lock, which on_command takes.
+        self.state_pub.publish(data)
+        if report_now:
+            self.publish_diagnostics()
 
     # ------------------------------------------------------------------ ROS side
     def on_setpoint_cdr(self, data: bytes) -> None:

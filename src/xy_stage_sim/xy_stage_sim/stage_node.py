@@ -250,12 +250,15 @@ class StageNode(ManagedDrive, LifecycleNode):
             if len(self.published_wall_ns) > 2000:        # ticks may be skipped: sweep
                 for old in [t for t in self.published_wall_ns if t < tick - 1000]:
                     del self.published_wall_ns[old]
-        self.state_pub.publish(state)
+        # the report of this tick before the state goes out: in one process the
+        # controllers may answer it, and the stage step, inside the publish
+        # (xy_stage_bringup.local_delivery)
         if tick % self.diag_every == 0:
             if self.mode == "realtime":
                 self.diagnostics_due = True     # once this tick is answered (on_command)
             else:
                 self.publish_diagnostics()
+        self.state_pub.publish(state)
 
     def measured_force(self, axis: str) -> float:
         """Effort of the JointState: Kt i_q of the current the axis actually carries [N]."""
@@ -295,9 +298,14 @@ class StageNode(ManagedDrive, LifecycleNode):
 
     # ----------------------------------------------------------------- start and watchdog
     def ready_to_start(self) -> bool:
+        """Lockstep: every expected reader of the state and a writer of each command are
+        matched on DDS (a subscription the graph replaced by a delivery in this process,
+        xy_stage_bringup.local_delivery, is no longer this node's and needs no match)."""
         if self.state_pub.get_subscription_count() < self.params["expected_subscribers"]:
             return False
-        return all(sub.get_publisher_count() > 0 for sub in self.command_subs.values())
+        on_dds = list(self.subscriptions)
+        return all(sub.get_publisher_count() > 0 for sub in self.command_subs.values()
+                   if sub in on_dds)
 
     def on_watchdog(self) -> None:
         now = time.monotonic_ns()
