@@ -190,3 +190,20 @@ def test_a_connected_subscription_hears_each_message_once_and_leaves_dds(ros):
     ros.spin_until(lambda: False, timeout=0.2)        # anything more would have come by now
     assert raw_heard == [command_bytes(t) for t in range(3)]     # once each, in the call
     assert [m.tick for m in typed_heard] == [0, 1, 2]
+
+
+def test_closed_it_hands_what_is_queued_to_the_recorder_alone_and_delivers_no_more():
+    """At the end of a run (Graph.shutdown): the bag gets every message that went out,
+    the nodes nothing more."""
+    deferred, ticks, recorded = [], [], []
+    local = wired(STATE, COMMAND, defer=deferred.append, budget=4)
+    lockstep_pair(local, ticks)
+    local.subscribe(STATE, recorded.append, later=True)
+    local.deliver(STATE, b"0")
+    assert ticks == [0, 1] and len(deferred) == 1      # a continuation is waiting
+    local.close(keep=[recorded.append])
+    assert ticks == [0, 1] and recorded == [b"0", b"1", b"2"]   # all three states sent
+    local.deliver(STATE, b"9")
+    assert ticks == [0, 1] and recorded == [b"0", b"1", b"2"] and local.idle
+    deferred.pop()()                                   # the executor ran it after all
+    assert ticks == [0, 1] and recorded == [b"0", b"1", b"2"]

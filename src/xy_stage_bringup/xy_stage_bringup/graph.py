@@ -486,6 +486,8 @@ class Graph:
                 p.wait()
         if self.stage is not None:
             self.stage.stop()
+        if self.local is not None and self.recorder is not None:
+            self.local.close(keep=self.recorder.record.values())   # into the bag: all sent
         if self.recorder is not None:
             self.recorder.close()
         for node in self.nodes:

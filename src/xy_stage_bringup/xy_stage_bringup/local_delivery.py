@@ -100,6 +100,23 @@ class LocalDelivery:
                 self.continuation_pending = True
                 self.defer(self.run)
 
+    def close(self, keep=()) -> None:
+        """No more deliveries here (the run is over; publishes still go out on DDS). What
+        is still queued goes to the callbacks in ``keep`` alone (the recorder's, so the bag
+        holds every message that went out), in order; the rest is dropped: a node that got
+        it now would only answer it."""
+        keep = set(keep)
+        queued = list(self.later_queue)
+        self.urgent_queue.clear()
+        self.later_queue.clear()
+        for subscribers in (self.urgent, self.later):
+            for topic in subscribers:
+                subscribers[topic] = []
+        for callbacks, data in queued:
+            for callback in callbacks:
+                if callback in keep:
+                    callback(data)
+
     @property
     def idle(self) -> bool:
         return not (self.urgent_queue or self.later_queue or self.delivering)
