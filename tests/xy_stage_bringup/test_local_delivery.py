@@ -64,6 +64,33 @@ def test_later_subscribers_wait_until_no_urgent_message_is_queued():
     assert events == ["controller", "stage", "planner", "recorder: state", "recorder: command"]
 
 
+def test_a_drives_inputs_are_called_in_the_publishers_call_and_never_nest():
+    """The y command reaches the drive before the rest of the y controller's callback;
+    what the drive publishes meanwhile (lockstep: the next state) is queued."""
+    local = wired(STATE, COMMAND)
+    events = []
+
+    def controller(data):
+        local.deliver(COMMAND, data)
+        events.append(("controller state", data))
+
+    def drive(data):
+        events.append(("drive", data))
+        if data == b"0":
+            local.deliver(STATE, b"1")                # the next state: after the controller
+            events.append(("drive out", data))
+
+    local.subscribe(STATE, controller)
+    local.subscribe(COMMAND, drive, at_once=True)
+    local.subscribe(COMMAND, lambda data: events.append(("recorder", data)), later=True)
+    local.deliver(STATE, b"0")
+    assert events == [("drive", b"0"), ("drive out", b"0"), ("controller state", b"0"),
+                      ("drive", b"1"), ("controller state", b"1"),
+                      ("recorder", b"0"), ("recorder", b"1")]
+    with pytest.raises(ValueError, match="not both"):
+        local.subscribe(COMMAND, print, later=True, at_once=True)
+
+
 def lockstep_pair(local, ticks):
     """A stage and a controller that answer each other for ever (lockstep)."""
     local.subscribe(STATE, lambda data: local.deliver(COMMAND, data))

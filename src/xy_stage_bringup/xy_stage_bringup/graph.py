@@ -65,6 +65,9 @@ REALTIME_LEAD_TICKS = 200
 RECORDED_TOPICS = frozenset(entry.name for entry in topics.TOPICS)
 # in one process the planner's top-up waits until the commands answering a state are out
 PLANNER_LATER = frozenset({(f"/{topics.PLANNER_NODE}", topics.JOINT_STATES)})
+# and the drive's inputs, the commands, reach it in the controllers' publish
+DRIVE_INPUTS = frozenset((f"/{topics.STAGE_NODE}", topics.command_topic(axis))
+                         for axis in topics.AXES)
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -311,7 +314,7 @@ class Graph:
             self.local = LocalDelivery(defer=self.executor.create_task)
             connect_publishers(self.local, new if self.planner in new else [*new, self.planner],
                                RECORDED_TOPICS)
-            connect_subscribers(self.local, new, later=PLANNER_LATER)
+            connect_subscribers(self.local, new, later=PLANNER_LATER, at_once=DRIVE_INPUTS)
         self.recorder = RecorderNode(bag_path, sink, local=self.local)
         new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)

@@ -15,7 +15,11 @@ made while nothing is being delivered delivers at once, in the publisher's call 
 publisher's code after it runs after its subscribers); one made during a delivery is
 queued behind the others. Two queues: ``urgent`` subscribers first, ``later`` ones
 (the recorder, the planner's top-up) only once no urgent message waits, so that nothing
-which does not answer the drive sits between its state and the commands.
+which does not answer the drive sits between its state and the commands. And one
+exception to first in, first out: a drive's inputs (``at_once``: the stage's or the
+bridge's command subscriptions) are called in the publisher's call, as a write to a drive
+is, so the y controller's command is out before the rest of its callback (its
+ControllerState) runs; whatever they publish meanwhile is queued, so they never nest.
 
 A graph that answers itself (lockstep: the stage steps as soon as both commands came,
 and publishes the next state) would never return to the executor: after ``budget``
@@ -39,6 +43,7 @@ class LocalDelivery:
 
     def __init__(self, defer: Callable[[Callable[[], None]], object] | None = None,
                  budget: int = 256):
+        self.at_once: dict[str, list[Callback]] = {}
         self.urgent: dict[str, list[Callback]] = {}
         self.later: dict[str, list[Callback]] = {}
         self.urgent_queue: deque = deque()         # (callbacks, bytes)
@@ -52,23 +57,35 @@ class LocalDelivery:
     # ------------------------------------------------------------------ wiring
     def add_publisher(self, topic: str) -> None:
         self.published.add(topic)
-        self.urgent.setdefault(topic, [])
-        self.later.setdefault(topic, [])
+        for subscribers in (self.at_once, self.urgent, self.later):
+            subscribers.setdefault(topic, [])
 
-    def subscribe(self, topic: str, callback: Callback, later: bool = False) -> None:
-        """``callback(bytes)`` gets every message published on ``topic`` in this process."""
+    def subscribe(self, topic: str, callback: Callback, later: bool = False,
+                  at_once: bool = False) -> None:
+        """``callback(bytes)`` gets every message published on ``topic`` in this process:
+        queued (urgent or ``later``), or ``at_once`` in the publisher's call."""
         if topic not in self.published:
             raise ValueError(f"{topic}: no publisher in this process to deliver from")
-        (self.later if later else self.urgent)[topic].append(callback)
+        if later and at_once:
+            raise ValueError(f"{topic}: a subscriber is called later or at once, not both")
+        kind = self.at_once if at_once else self.later if later else self.urgent
+        kind[topic].append(callback)
 
     # ------------------------------------------------------------------ delivery
     def deliver(self, topic: str, data: bytes) -> None:
         """A message just published on ``topic``: to its subscribers here."""
-        urgent, later = self.urgent[topic], self.later[topic]
+        now, urgent, later = self.at_once[topic], self.urgent[topic], self.later[topic]
         if urgent:
             self.urgent_queue.append((urgent, data))
         if later:
             self.later_queue.append((later, data))
+        if now:
+            delivering, self.delivering = self.delivering, True   # what they publish: queued
+            try:
+                for callback in now:
+                    callback(data)
+            finally:
+                self.delivering = delivering
         if not self.delivering and not self.continuation_pending:
             self.run()
 
@@ -109,7 +126,7 @@ class LocalDelivery:
         queued = list(self.later_queue)
         self.urgent_queue.clear()
         self.later_queue.clear()
-        for subscribers in (self.urgent, self.later):
+        for subscribers in (self.at_once, self.urgent, self.later):
             for topic in subscribers:
                 subscribers[topic] = []
         for callbacks, data in queued:
@@ -157,12 +174,13 @@ def connect_publishers(local: LocalDelivery, nodes, recorded: set[str]) -> None:
             publisher.publish = publish_here
 
 
-def connect_subscribers(local: LocalDelivery, nodes, later: set[tuple[str, str]] = frozenset()
+def connect_subscribers(local: LocalDelivery, nodes, later=frozenset(), at_once=frozenset()
                         ) -> list[str]:
     """Every raw subscription of ``nodes`` to a topic published here becomes a local one:
     its callback subscribes to ``local`` and the DDS subscription is destroyed (nothing
-    twice). ``later``: (node's full name, topic) pairs delivered after the urgent ones.
-    Typed subscriptions stay on DDS. Returns the topics connected, as ``node:topic``."""
+    twice). ``later`` and ``at_once``: (node's full name, topic) pairs delivered after the
+    urgent ones, or in the publisher's call. Typed subscriptions stay on DDS. Returns the
+    topics connected, as ``node:topic``."""
     connected = []
     for node in nodes:
         name = node.get_fully_qualified_name()
@@ -170,7 +188,8 @@ def connect_subscribers(local: LocalDelivery, nodes, later: set[tuple[str, str]]
             topic = subscription.topic_name
             if topic not in local.published or not subscription.raw:
                 continue
-            local.subscribe(topic, subscription.callback, later=(name, topic) in later)
+            local.subscribe(topic, subscription.callback, later=(name, topic) in later,
+                            at_once=(name, topic) in at_once)
             node.destroy_subscription(subscription)
             connected.append(f"{name}:{topic}")
     return connected
