@@ -10,12 +10,13 @@ each on a slow 2-core machine, five of them between a drive's state and its comm
 (docs/drive_timing.md).
 
 The order is the executor's: first in, first out, each message to its subscribers in the
-order they subscribed, and a subscriber's callback never runs inside another's. A publish
-made while nothing is being delivered delivers at once, in the publisher's call (so the
-publisher's code after it runs after its subscribers); one made during a delivery is
-queued behind the others. Two queues: ``urgent`` subscribers first, ``later`` ones
-(the recorder, the planner's top-up) only once no urgent message waits, so that nothing
-which does not answer the drive sits between its state and the commands. And one
+order they subscribed, and (but for a drive's inputs, below) a subscriber's callback never
+runs inside another's. A publish made while nothing is being delivered delivers at once,
+in the publisher's call (so the publisher's code after it runs after its subscribers);
+one made during a delivery is queued behind the others. Two queues: ``urgent``
+subscribers first, ``later`` ones (the recorder, the planner's top-up) only once no
+urgent message waits, so that nothing which does not answer the drive sits between its
+state and the commands. And one
 exception to first in, first out: a drive's inputs (``at_once``: the stage's or the
 bridge's command subscriptions) are called in the publisher's call, as a write to a drive
 is, so the y controller's command is out before the rest of its callback (its
@@ -28,7 +29,8 @@ it once the executor has run the events queued meanwhile (timers, services, /dia
 While such a continuation is pending, publishes only queue.
 
 A publisher holding a lock its subscribers take must publish after releasing it (the drive
-bridge does). Plain Python, no rclpy: ``connect`` below does the wiring on rclpy objects.
+bridge does). ``LocalDelivery`` is plain Python; ``connect_publishers`` and
+``connect_subscribers`` do the wiring on rclpy objects (rclpy imported there).
 """
 from __future__ import annotations
 
