@@ -26,15 +26,18 @@ from bench_graph import python_speed_us  # noqa: E402
 
 MARKS = ("accepted", "published", "ctl_x_start", "ctl_x_end", "ctl_y_start", "ctl_y_end",
          "planner_start", "planner_end", "grid_end", "cmd_x", "cmd_y", "sent")
-STEPS = (("read", "accepted", "state checked"), ("accepted", "published", "state published"),
-         ("published", "grid_end", "bridge callback after the publish"),
-         ("grid_end", "ctl_x_start", "executor: to the x controller"),
-         ("ctl_x_start", "ctl_x_end", "x controller"),
-         ("ctl_x_end", "ctl_y_start", "executor: to the y controller"),
-         ("ctl_y_start", "ctl_y_end", "y controller"),
-         ("planner_start", "planner_end", "planner's state callback"),
-         ("ctl_y_end", "cmd_x", "to the x command at the bridge"),
-         ("cmd_x", "sent", "both commands -> sealed command sent"),
+# In one process the nodes hand each other their messages in the publisher's call
+# (xy_stage_bringup.local_delivery), and a command reaches the bridge inside the
+# controller's publish: the steps in the order they now happen
+STEPS = (("read", "accepted", "state checked"),
+         ("accepted", "ctl_x_start", "state encoded and handed to the x controller"),
+         ("ctl_x_start", "cmd_x", "x controller, to its command at the bridge"),
+         ("cmd_x", "ctl_x_end", "x command taken, the rest of the x controller"),
+         ("ctl_x_end", "ctl_y_start", "to the y controller"),
+         ("ctl_y_start", "cmd_y", "y controller, to its command at the bridge"),
+         ("cmd_y", "sent", "both commands -> sealed command sent"),
+         ("sent", "ctl_y_end", "the rest of the y controller (after the send)"),
+         ("planner_start", "planner_end", "planner's state callback (after the send)"),
          ("read", "sent", "state read -> command sent"))
 
 
@@ -118,7 +121,8 @@ def main() -> None:
     for order, count in orders.most_common(2):
         print(f"{count} ticks: " + " > ".join(order))
     slow = [m for m in rows if m["sent"] - m["read"] > 800_000]
-    worst = Counter(max((s for s in STEPS[:-1] if s[0] in m and s[1] in m),
+    worst = Counter(max((s for s in STEPS[:-1] if s[0] in m and s[1] in m
+                         and m[s[1]] <= m["sent"]),          # the steps before the send
                         key=lambda s: m[s[1]] - m[s[0]])[2] for m in slow)
     print(f"ticks over 0.8 ms: {len(slow)}; their largest step: {worst.most_common(4)}")
 

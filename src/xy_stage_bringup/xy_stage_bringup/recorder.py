@@ -132,4 +132,3 @@ class RecorderNode(Node):
         if self.sink is not None:
             sink, self.sink = self.sink, None
             sink.close()
-
