@@ -39,8 +39,8 @@ from contour_planner.approach import ApproachError, approach_needed, plan_approa
 from contour_planner.parameters import file_digest, planner_approach_limits, planner_travel
 from stage_contract import topics
 from stage_contract.cdr import CdrError, decode_diagnostics
-from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV, enter_realtime,
-                                    freeze_heap, set_thread_normal)
+from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV,
+                                    enter_realtime, freeze_heap, set_thread_normal)
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.batch import trace_metrics
@@ -68,6 +68,10 @@ PLANNER_LATER = frozenset({(f"/{topics.PLANNER_NODE}", topics.JOINT_STATES)})
 # and the drive's inputs, the commands, reach it in the controllers' publish
 DRIVE_INPUTS = frozenset((f"/{topics.STAGE_NODE}", topics.command_topic(axis))
                          for axis in topics.AXES)
+# with one process per node the recorder runs on a thread of its own this much below the
+# nodes' priority (nice +10: recorder.RecorderThread), so that a state's readers on the
+# path to the commands get a core first
+RECORDER_NICENESS = 10
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -235,6 +239,7 @@ class Graph:
         self.stage = None
         self.planner = None
         self.recorder = None
+        self.recorder_thread = None   # one process per node: the recorder's own thread
         self.local = None        # one process: the intra-process delivery (start)
         # the drive's state: from its /diagnostics, whether it runs in this process or not
         self.report = DriveReport()
@@ -288,7 +293,7 @@ class Graph:
         """Create (or spawn) the nodes and the recorder."""
         # these import rclpy: here, not at the top (see __init__)
         from stage_contract.ros import DIAGNOSTICS_QOS
-        from xy_stage_bringup.recorder import RecorderNode
+        from xy_stage_bringup.recorder import RecorderNode, RecorderThread
 
         opts = self.opts
         new = []
@@ -316,7 +321,11 @@ class Graph:
                                RECORDED_TOPICS)
             connect_subscribers(self.local, new, later=PLANNER_LATER, at_once=DRIVE_INPUTS)
         self.recorder = RecorderNode(bag_path, sink, local=self.local)
-        new.append(self.recorder)
+        if opts.processes:
+            # every topic reaches it over DDS: below the nodes' priority, on its own thread
+            self.recorder_thread = RecorderThread(self.recorder, RECORDER_NICENESS)
+        else:
+            new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                           self.on_diagnostics, DIAGNOSTICS_QOS, raw=True)
@@ -367,6 +376,13 @@ class Graph:
     def spin(self, seconds: float = 0.05) -> None:
         from stage_contract.ros import spin_for   # imports rclpy (see __init__)
         spin_for(self.executor, self.nodes, seconds)
+
+    def recording_failure(self) -> str:
+        """Why the recorder's own thread stopped ('' while it records or has none)."""
+        thread = self.recorder_thread
+        if thread is None or thread.failure is None:
+            return ""
+        return f"the recorder stopped: {thread.failure!r}"
 
     def dead_children(self) -> list[str]:
         return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()
@@ -491,8 +507,12 @@ class Graph:
             self.stage.stop()
         if self.local is not None and self.recorder is not None:
             self.local.close(keep=self.recorder.record.values())   # into the bag: all sent
+        if self.recorder_thread is not None:
+            self.recorder_thread.stop()
         if self.recorder is not None:
             self.recorder.close()
+            if self.recorder_thread is not None:
+                self.recorder.destroy_node()    # not one of self.nodes
         for node in self.nodes:
             self.executor.remove_node(node)
             node.destroy_node()
@@ -643,6 +663,10 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             if graph.recorder.error is not None:
                 outcome, reason = "failed", write_failure(graph.recorder.error, bag_path, prefer_path=True)
                 break
+            stopped = graph.recording_failure()
+            if stopped:
+                outcome, reason = "failed", stopped
+                break
             foreign = graph.check_publishers()
             if foreign:
                 outcome, reason = "failed", f"at tick {graph.tick}: {foreign}"
@@ -671,13 +695,16 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
                       + (f", DISABLED at tick {disabled}" if disabled is not None else ""),
                       file=sys.stderr, flush=True)
         wall = time.monotonic() - start_wall
-        # let the recorder drain what is still in flight
+        # let the recorder drain what is still in flight; a lockstep run is done once its
+        # bag holds every message (its wall time counts the recorder's work too)
         expected = expected_counts(nodes) if opts.mode == "lockstep" else {}
         drain_until = time.monotonic() + (3.0 if expected else 0.3)
         while time.monotonic() < drain_until and graph.recorder.error is None:
-            graph.spin(0.02)
             if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
                 break
+            graph.spin(0.005 if expected else 0.02)
+        if expected:
+            wall = time.monotonic() - start_wall
         if fifo:
             set_thread_normal()        # the summary, metrics and .rrd: normal work
             fifo = False
