@@ -174,6 +174,7 @@ def connect_publishers(local: LocalDelivery, nodes, recorded: set[str]) -> None:
                     deliver(topic, serialize_message(msg))
 
             publisher.publish = publish_here
+            publisher.delivers_here = True
 
 
 def connect_subscribers(local: LocalDelivery, nodes, later=frozenset(), at_once=frozenset()

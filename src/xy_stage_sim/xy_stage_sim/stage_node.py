@@ -238,8 +238,6 @@ class StageNode(ManagedDrive, LifecycleNode):
     def publish_state(self) -> None:
         tick = self.tick
         stamp = self.stamp_ns(tick)
-        if self.mode == "lockstep":
-            self.clock_pub.publish(self.clock_encoder.encode(stamp))
         measured, velocity = self.measured, self.velocity
         state = self.state_encoder.encode(
             stamp, (float(measured["x"]), float(measured["y"])),
@@ -250,15 +248,27 @@ class StageNode(ManagedDrive, LifecycleNode):
             if len(self.published_wall_ns) > 2000:        # ticks may be skipped: sweep
                 for old in [t for t in self.published_wall_ns if t < tick - 1000]:
                     del self.published_wall_ns[old]
-        # the report of this tick before the state goes out: in one process the
-        # controllers may answer it, and the stage step, inside the publish
-        # (xy_stage_bringup.local_delivery)
+        # The tick's other outputs go out after the state, off the path from the state to
+        # the commands; but when the state is delivered in this process (local_delivery:
+        # the controllers answer it, and the stage steps, inside the publish) before it,
+        # as anything of tick k published after it would follow tick k + 1's.
+        if getattr(self.state_pub, "delivers_here", False):
+            self.publish_tick_outputs(tick, stamp)
+            self.state_pub.publish(state)
+        else:
+            self.state_pub.publish(state)
+            self.publish_tick_outputs(tick, stamp)
+
+    def publish_tick_outputs(self, tick: int, stamp: int) -> None:
+        """/clock (lockstep) and, every ``diag_every`` ticks, the tick's report (real time:
+        once the tick is answered, on_command)."""
+        if self.mode == "lockstep":
+            self.clock_pub.publish(self.clock_encoder.encode(stamp))
         if tick % self.diag_every == 0:
             if self.mode == "realtime":
-                self.diagnostics_due = True     # once this tick is answered (on_command)
+                self.diagnostics_due = True
             else:
                 self.publish_diagnostics()
-        self.state_pub.publish(state)
 
     def measured_force(self, axis: str) -> float:
         """Effort of the JointState: Kt i_q of the current the axis actually carries [N]."""
