@@ -55,6 +55,16 @@ def deadline_loop_baseline(seconds: float = 10.0, period_ns: int = 1_000_000) ->
             "wake_p99_us": late[int(len(late) * 0.99)] / 1e3}
 
 
+def tick_cost(summary: dict | None) -> float | None:
+    """A lockstep run's wall time per tick [us] from the answers to its first state until
+    its bag holds every message (``lockstep_tick_us``), as the floor measures its own from
+    its first step: without the start (discovery, the planner's first setpoints), which
+    with one process per node took 0-2 s of a 7 s run here."""
+    if summary is None:
+        return None
+    return summary.get("lockstep_tick_us")   # None: its bag never became complete
+
+
 SPEED_STATEMENT = "sum(i * i for i in range(100))"
 
 
@@ -113,11 +123,11 @@ def main() -> None:
             rows["F0"].append(measure_floor(False, args.floor_ticks)["tick_us"])
             rows["F0raw"].append(measure_floor(False, args.floor_ticks, raw=True)["tick_us"])
             s = project("lockstep", False, "lockstep")
-            rows["lockstep"].append(s["wall_time_s"] / s["ticks"] * 1e6 if s else None)
+            rows["lockstep"].append(tick_cost(s))
             rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
             rows["F0p_nice"].append(measure_floor(True, args.floor_ticks, nice=recorder_below)["tick_us"])
             s = project("lockstep", True, "processes")
-            rows["processes"].append(s["wall_time_s"] / s["ticks"] * 1e6 if s else None)
+            rows["processes"].append(tick_cost(s))
             rows["baseline_normal"].append(deadline_loop_baseline())
             with realtime_thread(args.rt_priority) as scheduling:
                 rows["baseline"].append(deadline_loop_baseline())

@@ -617,7 +617,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     bag_path = out / "bag"
     graph = None
     outcome, reason = "finished", ""
-    wall, realtime, fault, counts = 0.0, None, "", {}
+    wall, realtime, fault, counts, tick_us = 0.0, None, "", {}, None
     fault_tick = disabled_tick = None
     scheduling, fifo = None, False
     try:
@@ -699,12 +699,19 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
         # bag holds every message (its wall time counts the recorder's work too)
         expected = expected_counts(nodes) if opts.mode == "lockstep" else {}
         drain_until = time.monotonic() + (3.0 if expected else 0.3)
+        complete = False
         while time.monotonic() < drain_until and graph.recorder.error is None:
-            if expected and all(graph.recorder.counts[t] >= n for t, n in expected.items()):
+            complete = bool(expected) and all(graph.recorder.counts[t] >= n
+                                              for t, n in expected.items())
+            if complete:
                 break
             graph.spin(0.005 if expected else 0.02)
         if expected:
             wall = time.monotonic() - start_wall
+            first = graph.report.statistics.get("first_answer_monotonic_ns")
+            if complete and first and total:
+                # the tick cost: from the first state's answers until the bag is complete
+                tick_us = (time.monotonic_ns() - first) / total / 1e3
         if fifo:
             set_thread_normal()        # the summary, metrics and .rrd: normal work
             fifo = False
@@ -777,6 +784,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             summary["bag_error"] = f"{bag_path}: cannot compute the metrics: {exc!r}"
         if summary.get("ticks") and wall > 0:
             summary["rtf"] = summary["ticks"] * opts.preset.sample_time / wall
+    if tick_us is not None:
+        summary["lockstep_tick_us"] = tick_us
     if realtime is not None:
         summary["realtime"] = realtime
     if scheduling is not None:

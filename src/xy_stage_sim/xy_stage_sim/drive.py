@@ -385,12 +385,14 @@ class AnswerTracker:
 # ------------------------------------------------------------------ diagnostics
 
 # The keys of a drive's diagnostics that are tick statistics (TickStatistics.summary, and
-# what the bridge adds about its network side): the run's ``realtime`` summary.
+# what the bridge adds about its network side): the run's ``realtime`` summary; and in
+# lockstep when the first state was answered (the run's ``lockstep_tick_us``).
 STATISTICS = ("ticks", "tick_rate_hz", "nominal_rate_hz", "deadline_misses",
               "deadline_miss_rate", "late_commands", "missing_commands", "late_or_missing_rate",
               "latency_p50_us", "latency_p99_us", "latency_max_us",
               "lost_state_packets", "bad_packets", "stale_packets", "superseded_states",
-              "drive_restarts", "drive_round_trip_p50_us", "drive_round_trip_p99_us")
+              "drive_restarts", "drive_round_trip_p50_us", "drive_round_trip_p99_us",
+              "first_answer_monotonic_ns")
 
 
 def report_values(tick: int, mode: str, servo: Servo, finished: bool,

@@ -214,12 +214,19 @@ class StageNode(ManagedDrive, LifecycleNode):
         if self.finished:
             return
         commands, self.pending = self.pending, {}
+        if not self.first_answer_ns:
+            self.first_answer_ns = time.monotonic_ns()
         if self.max_ticks and self.tick >= self.max_ticks:
             self.finish()
             return
         self.step_plant(commands)
         self.progress.feed(time.monotonic_ns())
         self.publish_state()
+
+    # lockstep: when the answers to the first state came (CLOCK_MONOTONIC, the same in
+    # every process of the machine): the run's tick cost is measured from there, without
+    # its start (discovery, the first setpoints), as a floor benchmark measures it
+    first_answer_ns = 0
 
     def finish(self) -> None:
         self.finished = True
@@ -291,6 +298,8 @@ class StageNode(ManagedDrive, LifecycleNode):
             # the whole run once it has finished: the run's summary reads these
             summary = self.stats.summary(self.sample_time, live=not self.finished)
             values.update({k: v for k, v in summary.items() if v is not None})
+        elif self.first_answer_ns:
+            values["first_answer_monotonic_ns"] = self.first_answer_ns
         return cdr.DiagnosticStatusValues(cdr.DIAGNOSTIC_LEVELS[level], "xy_stage_sim: stage",
                                           message, "xy_stage_sim", values)
 
