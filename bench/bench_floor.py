@@ -306,15 +306,11 @@ def result(stage, ticks: int) -> dict:
     return {"ticks": ticks, "seconds": seconds, "tick_us": seconds / ticks * 1e6}
 
 
-def run_node_process(name: str, ticks: int, bag: str, raw: bool = False, nice: int = 0
-                     ) -> None:
-    """One node of F0p in this process; the stage prints the result as JSON. ``nice``: the
-    process's nice step, taken before any thread exists."""
+def run_node_process(name: str, ticks: int, bag: str, raw: bool = False) -> None:
+    """One node of F0p in this process; the stage prints the result as JSON."""
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    if nice:
-        os.nice(nice)
     rclpy.init()
     executor = EventsExecutor()
     node = build_nodes([name], ticks, Path(bag), raw=raw)[name]
@@ -335,17 +331,14 @@ def run_node_process(name: str, ticks: int, bag: str, raw: bool = False, nice: i
         rclpy.shutdown()
 
 
-def floor_process_per_node(ticks: int, work: Path, raw: bool = False,
-                           nice: dict[str, int] | None = None) -> dict:
-    """F0p: each node in its own process, over DDS on this machine; ``nice``: node name ->
-    the nice step its process takes (none by default)."""
+def floor_process_per_node(ticks: int, work: Path, raw: bool = False) -> dict:
+    """F0p: each node in its own process, over DDS on this machine."""
     bag = work / "bag"
     children = {}
     for name in NODE_NAMES:
-        step = (nice or {}).get(name, 0)
         children[name] = subprocess.Popen(
             [sys.executable, __file__, "--node", name, "--ticks", str(ticks), "--bag", str(bag)]
-            + (["--raw"] if raw else []) + (["--nice", str(step)] if step else []),
+            + (["--raw"] if raw else []),
             stdout=subprocess.PIPE if name == "stage" else subprocess.DEVNULL, text=True)
     try:
         out, _ = children["stage"].communicate(timeout=900)
@@ -361,14 +354,10 @@ def floor_process_per_node(ticks: int, work: Path, raw: bool = False,
     return json.loads(out.strip().splitlines()[-1])
 
 
-def measure_floor(processes: bool, ticks: int, raw: bool = False,
-                  nice: dict[str, int] | None = None) -> dict:
+def measure_floor(processes: bool, ticks: int, raw: bool = False) -> dict:
     with tempfile.TemporaryDirectory(prefix="xystage-floor-") as work:
-        if processes:
-            return floor_process_per_node(ticks, Path(work), raw, nice)
-        if nice:
-            raise ValueError("a nice step per node needs a process per node")
-        return floor_one_process(ticks, Path(work), raw)
+        run = floor_process_per_node if processes else floor_one_process
+        return run(ticks, Path(work), raw)
 
 
 def main() -> None:
@@ -381,10 +370,9 @@ def main() -> None:
                              "what the floor's topology costs without message objects")
     parser.add_argument("--node", choices=NODE_NAMES, help=argparse.SUPPRESS)
     parser.add_argument("--bag", help=argparse.SUPPRESS)
-    parser.add_argument("--nice", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.node:
-        run_node_process(args.node, args.ticks, args.bag, args.raw, args.nice)
+        run_node_process(args.node, args.ticks, args.bag, args.raw)
         return
     from xy_stage_bringup.ros_env import isolate
     isolate()

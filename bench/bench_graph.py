@@ -6,9 +6,7 @@ Interleaves (A B A B ...) the floor of ``bench_floor.py`` and the project's grap
 full 10 s reference contour, every topic recorded to MCAP (Rerun off: its .rrd is written
 from the bag after a run and is not part of the loop), and reports:
   1. lockstep, one process: the project's tick cost against F0, and its RTF;
-  2. lockstep, one process per node: against F0p, and against F0p with the project's
-     priorities (its recorder at nice +10, as ``graph.RECORDER_NICENESS`` runs the
-     project's: what that choice alone gives the floor); and F0raw (the floor on raw CDR bytes,
+  2. lockstep, one process per node: against F0p; and F0raw (the floor on raw CDR bytes,
      ``bench_floor.py --raw``) against F0: what keeping the hot paths off message objects
      can give at most;
   3. real time in one process: tick rate, deadline misses, late/missing commands and the
@@ -91,14 +89,13 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_floor import measure_floor
 
-    from xy_stage_bringup.graph import RECORDER_NICENESS, RunOptions, run_graph
+    from xy_stage_bringup.graph import RunOptions, run_graph
     from xy_stage_analysis.presets import load_preset
 
     preset = load_preset("reference")
-    recorder_below = {"recorder": RECORDER_NICENESS}
     work = Path(tempfile.mkdtemp(prefix="xystage-bench-"))
-    rows = {key: [] for key in ("speed", "F0", "F0raw", "lockstep", "F0p", "F0p_nice", "processes",
-                                "realtime", "baseline", "baseline_normal")}
+    rows = {key: [] for key in ("speed", "F0", "F0raw", "lockstep", "F0p", "processes", "realtime",
+                                "baseline", "baseline_normal")}
     scheduling = {}
     outcomes: list[str] = []      # runs that did not finish: counted and said
 
@@ -125,7 +122,6 @@ def main() -> None:
             s = project("lockstep", False, "lockstep")
             rows["lockstep"].append(tick_cost(s))
             rows["F0p"].append(measure_floor(True, args.floor_ticks)["tick_us"])
-            rows["F0p_nice"].append(measure_floor(True, args.floor_ticks, nice=recorder_below)["tick_us"])
             s = project("lockstep", True, "processes")
             rows["processes"].append(tick_cost(s))
             rows["baseline_normal"].append(deadline_loop_baseline())
@@ -144,10 +140,7 @@ def main() -> None:
     print("| graph | floor [us/tick] | project [us/tick] | project / floor | RTF |")
     print("|---|---:|---:|---:|---:|")
     for label, floor, ours in (("lockstep, one process", "F0", "lockstep"),
-                               ("lockstep, one process per node", "F0p", "processes"),
-                               ("the same, against F0p with its recorder at nice "
-                                f"+{RECORDER_NICENESS} too (the project's priorities)", "F0p_nice",
-                                "processes")):
+                               ("lockstep, one process per node", "F0p", "processes")):
         pairs = [(a, b) for a, b in zip(rows[floor], rows[ours]) if b is not None]
         if not pairs:
             print(f"| {label} | {med(rows[floor]):.0f} | - (no run finished) | - | - |")

@@ -8,8 +8,7 @@ import threading
 
 import pytest
 
-from stage_contract.runtime import (RT_PRIORITY_ENV, enter_realtime, lower_thread_priority,
-                                    realtime_thread,
+from stage_contract.runtime import (RT_PRIORITY_ENV, enter_realtime, realtime_thread,
                                     rt_priority_from_env, set_thread_normal,
                                     set_thread_realtime, thread_scheduling)
 
@@ -98,24 +97,3 @@ def test_the_priority_a_graph_hands_its_node_processes(text, value):
 def test_a_bad_priority_in_the_environment_is_an_error(text):
     with pytest.raises(ValueError, match=RT_PRIORITY_ENV):
         rt_priority_from_env({RT_PRIORITY_ENV: text})
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a nice value per thread")
-def test_a_lowered_priority_is_the_calling_threads_alone():
-    main = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-
-    def work():
-        tid = threading.get_native_id()
-        before = os.getpriority(os.PRIO_PROCESS, tid)
-        refused = lower_thread_priority(5)
-        return refused, before, os.getpriority(os.PRIO_PROCESS, tid)
-
-    refused, before, after = in_thread(work)
-    assert refused is None
-    assert after == min(19, before + 5)
-    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == main
-
-
-def test_a_priority_is_only_ever_lowered():
-    with pytest.raises(ValueError, match="positive"):
-        lower_thread_priority(-1)

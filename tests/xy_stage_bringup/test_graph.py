@@ -208,6 +208,11 @@ def test_run_folder_and_summary(lockstep_runs):
     assert summary["mode"] == "lockstep" and summary["ticks"] == 300
     assert summary["outcome"] == "finished" and summary["reason"] == ""
     assert summary["fault"] == "" and summary["disabled_at_tick"] is None
+    # the tick cost, from the first state's answers until the bag was complete: within the
+    # run's wall time (which counts from the enable; the first answers may come a little
+    # before the launcher starts its clock)
+    assert 0 < summary["lockstep_tick_us"] * summary["ticks"] / 1e6 < summary["wall_time_s"] + 0.5
+    assert "bag_incomplete" not in summary
     assert summary["ROS_DOMAIN_ID"] == os.environ["ROS_DOMAIN_ID"]
     assert summary["discovery_range"] == "LOCALHOST"
     assert summary["rrd"] == str(out / "recording.rrd") and "rrd_skipped" not in summary

@@ -6,9 +6,7 @@ from stage_contract import cdr, topics
 from stage_contract.ros import topic_qos
 from xy_stage_analysis.bag import read_messages
 from xy_stage_bringup.local_delivery import LocalDelivery, connect_publishers
-import os
-
-from xy_stage_bringup.recorder import RECORDING_DEPTH, RecorderNode, RecorderThread
+from xy_stage_bringup.recorder import RecorderNode
 from stage_interfaces.msg import AxisCommand
 
 from support.ros_harness import Harness
@@ -95,54 +93,3 @@ def test_a_lifecycle_publisher_is_subscribed(ros, tmp_path):
     assert topics.command_topic("x") not in recorder.local_topics
     assert topics.command_topic("x") in recorder.subscriptions_by_topic
     recorder.close()
-
-
-def test_its_own_thread_records_below_the_nodes_priority_and_keeps_a_deep_history(ros, tmp_path):
-    """One process per node: the recorder on a thread of its own at nice +3 records what
-    a node of the same process publishes on DDS while the caller's thread keeps its
-    priority; its subscriptions keep RECORDING_DEPTH messages, so a burst of 600 commands
-    published before it runs at all is recorded whole."""
-    topic = topics.command_topic("x")
-    node = ros.node("elsewhere")
-    command_pub = node.create_publisher(AxisCommand, topic, topic_qos(topic))
-    recorder = RecorderNode(tmp_path / "bag", context=ros.context)   # not in ros's executor
-    assert recorder.subscriptions_by_topic[topic].qos_profile.depth == RECORDING_DEPTH
-    assert ros.spin_until(lambda: command_pub.get_subscription_count() == 1)
-    for tick in range(600):
-        command_pub.publish(command_bytes(tick))
-    caller = os.getpriority(os.PRIO_PROCESS, 0)
-    thread = RecorderThread(recorder, niceness=3)
-    try:
-        assert ros.spin_until(lambda: recorder.counts[topic] == 600, timeout=20)
-        assert thread.refused is None
-        assert os.getpriority(os.PRIO_PROCESS, thread.thread.native_id) == min(19, caller + 3)
-        assert os.getpriority(os.PRIO_PROCESS, 0) == caller
-    finally:
-        thread.stop()
-    assert not thread.thread.is_alive()
-    assert thread.failure is None
-    recorder.close()
-    recorder.destroy_node()
-    assert [m.tick for t, _, m in read_messages(tmp_path / "bag") if t == topic] == list(range(600))
-
-
-def test_a_callback_that_raises_ends_its_thread_and_is_kept(ros, tmp_path):
-    topic = topics.command_topic("x")
-    node = ros.node("elsewhere")
-    command_pub = node.create_publisher(AxisCommand, topic, topic_qos(topic))
-    recorder = RecorderNode(tmp_path / "bag", context=ros.context)
-
-    def broken(data):
-        raise RuntimeError("a broken recording callback")
-
-    recorder.subscriptions_by_topic[topic].callback = broken
-    assert ros.spin_until(lambda: command_pub.get_subscription_count() == 1)
-    thread = RecorderThread(recorder, niceness=1)
-    try:
-        command_pub.publish(command_bytes(1))
-        assert ros.spin_until(lambda: not thread.thread.is_alive(), timeout=10)
-        assert isinstance(thread.failure, RuntimeError)
-    finally:
-        thread.stop()
-        recorder.close()
-        recorder.destroy_node()

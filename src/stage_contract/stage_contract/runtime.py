@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import gc
 import os
-import threading
 from contextlib import contextmanager
 
 # The priority a real-time loop asks for by default: what ros2_control's controller
@@ -57,23 +56,6 @@ def set_thread_normal() -> None:
         pass
 
 
-def lower_thread_priority(by: int) -> str | None:
-    """Raise the calling thread's nice value by ``by`` (at most to 19): it then gets a CPU
-    after the threads of normal priority that want one, and whatever CPU is left. Always
-    allowed, and for this thread only (Linux keeps a nice value per thread; elsewhere it
-    may apply to the process). It cannot be undone without privilege: call it on a thread
-    that ends with its work. Returns None once set, else why not (the caller goes on)."""
-    if by < 0:
-        raise ValueError(f"a priority is lowered by a positive nice step, not {by}")
-    try:
-        tid = threading.get_native_id()
-        now = os.getpriority(os.PRIO_PROCESS, tid)
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + by))
-    except (OSError, AttributeError) as exc:
-        return f"nice +{by} not available: {exc}"
-    return None
-
-
 def thread_scheduling() -> dict:
     """The calling thread's policy and priority, for a run's summary."""
     try:
@@ -123,4 +105,3 @@ def rt_priority_from_env(environ=os.environ) -> int:
     if not 0 <= value <= 99:
         raise ValueError(f"{RT_PRIORITY_ENV}={value} is not in 0-99")
     return value
-

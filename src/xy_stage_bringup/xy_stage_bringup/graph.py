@@ -39,8 +39,8 @@ from contour_planner.approach import ApproachError, approach_needed, plan_approa
 from contour_planner.parameters import file_digest, planner_approach_limits, planner_travel
 from stage_contract import topics
 from stage_contract.cdr import CdrError, decode_diagnostics
-from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV,
-                                    enter_realtime, freeze_heap, set_thread_normal)
+from stage_contract.runtime import (DEFAULT_RT_PRIORITY, RT_PRIORITY_ENV, enter_realtime,
+                                    freeze_heap, set_thread_normal)
 from xy_stage_analysis import files
 from xy_stage_analysis.bag import BagError, BagReader, recorded_topics
 from xy_stage_analysis.batch import trace_metrics
@@ -68,10 +68,6 @@ PLANNER_LATER = frozenset({(f"/{topics.PLANNER_NODE}", topics.JOINT_STATES)})
 # and the drive's inputs, the commands, reach it in the controllers' publish
 DRIVE_INPUTS = frozenset((f"/{topics.STAGE_NODE}", topics.command_topic(axis))
                          for axis in topics.AXES)
-# with one process per node the recorder runs on a thread of its own this much below the
-# nodes' priority (nice +10: recorder.RecorderThread), so that a state's readers on the
-# path to the commands get a core first
-RECORDER_NICENESS = 10
 CONNECT_TIMEOUT = 60.0     # wall seconds for every node to appear
 LAUNCHER_NODE = "xystage"  # this process's own node: enables the stage, reads diagnostics
 OUR_NODES = ("/stage", "/planner", "/x/controller", "/y/controller",
@@ -239,7 +235,6 @@ class Graph:
         self.stage = None
         self.planner = None
         self.recorder = None
-        self.recorder_thread = None   # one process per node: the recorder's own thread
         self.local = None        # one process: the intra-process delivery (start)
         # the drive's state: from its /diagnostics, whether it runs in this process or not
         self.report = DriveReport()
@@ -293,7 +288,7 @@ class Graph:
         """Create (or spawn) the nodes and the recorder."""
         # these import rclpy: here, not at the top (see __init__)
         from stage_contract.ros import DIAGNOSTICS_QOS
-        from xy_stage_bringup.recorder import RecorderNode, RecorderThread
+        from xy_stage_bringup.recorder import RecorderNode
 
         opts = self.opts
         new = []
@@ -321,11 +316,7 @@ class Graph:
                                RECORDED_TOPICS)
             connect_subscribers(self.local, new, later=PLANNER_LATER, at_once=DRIVE_INPUTS)
         self.recorder = RecorderNode(bag_path, sink, local=self.local)
-        if opts.processes:
-            # every topic reaches it over DDS: below the nodes' priority, on its own thread
-            self.recorder_thread = RecorderThread(self.recorder, RECORDER_NICENESS)
-        else:
-            new.append(self.recorder)
+        new.append(self.recorder)
         self.enable_client = self.launcher.create_client(SetBool, topics.ENABLE_SERVICE)
         self.launcher.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                           self.on_diagnostics, DIAGNOSTICS_QOS, raw=True)
@@ -376,13 +367,6 @@ class Graph:
     def spin(self, seconds: float = 0.05) -> None:
         from stage_contract.ros import spin_for   # imports rclpy (see __init__)
         spin_for(self.executor, self.nodes, seconds)
-
-    def recording_failure(self) -> str:
-        """Why the recorder's own thread stopped ('' while it records or has none)."""
-        thread = self.recorder_thread
-        if thread is None or thread.failure is None:
-            return ""
-        return f"the recorder stopped: {thread.failure!r}"
 
     def dead_children(self) -> list[str]:
         return [f"{name} exited with code {p.returncode}" for name, p in self.children.items()
@@ -507,12 +491,8 @@ class Graph:
             self.stage.stop()
         if self.local is not None and self.recorder is not None:
             self.local.close(keep=self.recorder.record.values())   # into the bag: all sent
-        if self.recorder_thread is not None:
-            self.recorder_thread.stop()
         if self.recorder is not None:
             self.recorder.close()
-            if self.recorder_thread is not None:
-                self.recorder.destroy_node()    # not one of self.nodes
         for node in self.nodes:
             self.executor.remove_node(node)
             node.destroy_node()
@@ -617,7 +597,7 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
     bag_path = out / "bag"
     graph = None
     outcome, reason = "finished", ""
-    wall, realtime, fault, counts, tick_us = 0.0, None, "", {}, None
+    wall, realtime, fault, counts, tick_us, short = 0.0, None, "", {}, None, {}
     fault_tick = disabled_tick = None
     scheduling, fifo = None, False
     try:
@@ -662,10 +642,6 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
                 break
             if graph.recorder.error is not None:
                 outcome, reason = "failed", write_failure(graph.recorder.error, bag_path, prefer_path=True)
-                break
-            stopped = graph.recording_failure()
-            if stopped:
-                outcome, reason = "failed", stopped
                 break
             foreign = graph.check_publishers()
             if foreign:
@@ -712,6 +688,14 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             if complete and first and total:
                 # the tick cost: from the first state's answers until the bag is complete
                 tick_us = (time.monotonic_ns() - first) / total / 1e3
+            if not complete and graph.finished and graph.recorder.error is None:
+                # every tick was sent, the bag lacks messages (one process per node: a
+                # controller's first answers can go out before its publisher matched the
+                # recorder): said, and kept in the summary
+                short = {t: [graph.recorder.counts[t], n] for t, n in expected.items()
+                         if graph.recorder.counts[t] < n}
+                warn("the bag lacks messages the run sent: " + ", ".join(
+                    f"{t} {got} of {n}" for t, (got, n) in short.items()))
         if fifo:
             set_thread_normal()        # the summary, metrics and .rrd: normal work
             fifo = False
@@ -786,6 +770,8 @@ def _run(opts: RunOptions, out: Path, nodes: dict, interrupted: list[str]) -> di
             summary["rtf"] = summary["ticks"] * opts.preset.sample_time / wall
     if tick_us is not None:
         summary["lockstep_tick_us"] = tick_us
+    if short:
+        summary["bag_incomplete"] = short   # topic -> [recorded, sent]
     if realtime is not None:
         summary["realtime"] = realtime
     if scheduling is not None:

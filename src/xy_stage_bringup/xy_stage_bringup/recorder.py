@@ -27,32 +27,14 @@ stays as it is on disk (a partial bag, without its metadata if closing fails too
 """
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from stage_contract import topics
-from stage_contract.ros import message_class, spin_for, topic_qos
-from stage_contract.runtime import lower_thread_priority
+from stage_contract.ros import message_class, topic_qos
 from xy_stage_analysis.bag import bag_qos, stamp_of_cdr, typestore
 from xy_stage_analysis.bag_writer import open_bag_writer
-
-
-# What the recorder's DDS subscriptions keep until its callbacks take them: a second of
-# ticks. The publishers keep their own depth (100 for state and commands); the reader's
-# history is filled by the middleware's receive thread, so a recorder that runs behind
-# the nodes for a while (it runs below them: RecorderThread) loses nothing.
-RECORDING_DEPTH = 1000
-
-
-def recording_qos(topic: str) -> QoSProfile:
-    """The topic's profile (reliability, durability) with at least ``RECORDING_DEPTH``."""
-    offered = topic_qos(topic)
-    return QoSProfile(history=offered.history, depth=max(offered.depth, RECORDING_DEPTH),
-                      reliability=offered.reliability, durability=offered.durability)
 
 
 class RecorderNode(Node):
@@ -87,7 +69,7 @@ class RecorderNode(Node):
         self.subscriptions_by_topic = {
             entry.name: self.create_subscription(message_class(entry.type), entry.name,
                                                  self.record[entry.name],
-                                                 recording_qos(entry.name), raw=True)
+                                                 topic_qos(entry.name), raw=True)
             for entry in topics.TOPICS if entry.name not in self.local_topics}
 
     def recording_callback(self, connection, topic: str, to_sink: bool):
@@ -150,45 +132,3 @@ class RecorderNode(Node):
         if self.sink is not None:
             sink, self.sink = self.sink, None
             sink.close()
-
-
-class RecorderThread:
-    """The recorder spun on a thread of its own, at a lower priority than the nodes (the
-    graph with one process per node).
-
-    There every topic reaches the recorder over DDS, 7 messages a tick, in the launcher's
-    process. On the launcher's thread, at the nodes' priority, its callbacks take a core
-    as often as the stage and the controllers do, and on two cores a state's readers on
-    the control path then wait for it. Here its own executor spins it on a thread whose
-    nice value is ``niceness`` above the process's (``lower_thread_priority``: this thread
-    only; the middleware's receive threads keep theirs and put its messages into its
-    subscriptions' deep histories, ``RECORDING_DEPTH``). It gets whatever CPU the nodes
-    leave, and a lockstep run counts as done once the bag holds every message
-    (``run_graph``). ``stop()`` joins the thread; then ``recorder.close()`` finishes the
-    bag. An exception in a callback ends the thread and is kept in ``failure``."""
-
-    def __init__(self, recorder: RecorderNode, niceness: int):
-        self.recorder = recorder
-        self.niceness = niceness
-        self.executor = EventsExecutor(context=recorder.context)
-        self.executor.add_node(recorder)
-        self.stopping = threading.Event()
-        self.refused: str | None = None     # why its priority could not be lowered
-        self.failure: BaseException | None = None
-        self.thread = threading.Thread(target=self.run, name="recorder", daemon=True)
-        self.thread.start()
-
-    def run(self) -> None:
-        self.refused = lower_thread_priority(self.niceness)
-        try:
-            while not self.stopping.is_set():
-                spin_for(self.executor, [self.recorder], 0.05)
-        except Exception as exc:          # kept for the run, which ends on it
-            self.failure = exc
-
-    def stop(self) -> None:
-        """End the thread (within one spin turn, ~0.05 s) and free its executor."""
-        self.stopping.set()
-        self.thread.join()
-        self.executor.remove_node(self.recorder)
-        self.executor.shutdown()
