@@ -83,3 +83,25 @@ def test_a_state_sent_again_gets_the_same_answer_again(harness):
     first, again = commands
     assert (again.tick, again.current, again.force) == (first.tick, first.current, first.force)
     assert first.current != 0.0
+
+
+def test_in_lockstep_it_answers_once_its_outputs_have_their_readers(harness):
+    """command_readers 2: with one reader of its command it answers nothing (what it sent
+    would miss the other); once a second reader has matched, the state sent again is
+    answered, and then every state."""
+    node = harness.add(ControllerNode, {"axis": "x", "controller": "sat", "command_readers": 2,
+                                        "controller_state_readers": 0}, namespace="/x")
+    commands, setpoints, states = controller_tester(harness, "x")
+    setpoints.publish(ContourSetpoint(tick=0, x=0.001))
+    harness.spin_until(lambda: False, timeout=0.3)
+    state = JointState(name=["x", "y"], position=[0.0, 0.0], velocity=[0.0, 0.0])
+    states.publish(state)
+    assert not harness.spin_until(lambda: commands, timeout=0.5)
+    assert not node.outputs_matched and node.answered == -1
+    second = []
+    other = harness.node("second_reader")
+    other.create_subscription(AxisCommand, "/x/command", second.append, COMMAND_QOS)
+    assert harness.spin_until(lambda: node.command_pub.get_subscription_count() == 2)
+    states.publish(state)                                       # the stage asks again
+    assert harness.spin_until(lambda: commands and second)
+    assert node.outputs_matched and commands[0].tick == 0 and second[0].tick == 0

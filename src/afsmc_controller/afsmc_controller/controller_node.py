@@ -74,6 +74,20 @@ class ControllerNode(Node):
         self.get_logger().info(f"{self.values['controller']} controller on axis {self.axis} "
                                f"(joint {self.joint!r}, estimator {self.values['estimator']})")
 
+    outputs_matched = False
+
+    def match_outputs(self) -> bool:
+        """Whether its publishers have matched the readers it waits for (``command_readers``,
+        ``controller_state_readers``). With one process per node a publisher can match a
+        reader (the recorder's) only after its first messages went out, and those never
+        reach that reader: in lockstep it answers no state until then. Checked until true
+        once, then never again."""
+        self.outputs_matched = (
+            self.command_pub.get_subscription_count() >= self.values["command_readers"]
+            and self.state_pub.get_subscription_count()
+            >= self.values["controller_state_readers"])
+        return self.outputs_matched
+
     def specialise(self) -> None:
         """The compiled control sample and norms for the types of ``params``, called without
         numba's type dispatch (``stage_contract.kernels.specialised``). The first call of a
@@ -148,6 +162,8 @@ class ControllerNode(Node):
             if tick == self.answered and self.last_command is not None:
                 self.command_pub.publish(self.last_command)   # the stage asks again (lockstep)
             return
+        if not self.outputs_matched and not self.match_outputs():
+            return                  # what it sent now would not reach them all: not yet
         if names is not self.joint_names and not self.find_joint(names, positions, velocities):
             return
         ref = self.setpoint_for(tick)

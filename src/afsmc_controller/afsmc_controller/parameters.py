@@ -26,6 +26,12 @@ NODE_PARAMETERS = {
     "joint_name": dict(default="", description="JointState name of the axis (empty: the axis)"),
     "force_constant": dict(default=0.96, range=(1e-6, 1e4),
                            description="nominal Kt [N/A], for the force field of AxisCommand"),
+    "command_readers": dict(default=0, range=(0, 100),
+                            description="lockstep: matched readers of its command to wait for "
+                                        "before it answers a state (the stage sends an "
+                                        "unanswered state again); 0: none"),
+    "controller_state_readers": dict(default=0, range=(0, 100),
+                                     description="lockstep: the same for its ControllerState"),
 }
 
 CONTROLLER_PARAMETERS = {

@@ -183,6 +183,10 @@ def resolved_parameters(opts: RunOptions) -> dict:
     stage["x.initial_position"], stage["y.initial_position"] = map(float, start)
     for axis in topics.AXES:
         nodes[f"/{axis}/controller"].update(controller=opts.controller, axis=axis)
+        if opts.processes and opts.mode == "lockstep":
+            # its first answers must reach the stage and the recorder, its ControllerState
+            # the recorder (design.md §7: the start with one process per node)
+            nodes[f"/{axis}/controller"].update(command_readers=2, controller_state_readers=1)
     kind = drive_kind(opts.drive)
     if kind.placed_by_run:
         stage["max_ticks"] += approach_ticks(planner, start, contour.start, opts.preset.sample_time)
