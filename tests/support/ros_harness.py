@@ -52,3 +52,9 @@ class Harness:
             node.destroy_node()
         self.executor.shutdown()
         rclpy.shutdown(context=self.context)
+
+
+def command_bytes(tick: int) -> bytes:
+    """The CDR of an AxisCommand of ``tick`` (stamp t_k at 1 kHz, made-up current and force)."""
+    from stage_contract import cdr
+    return cdr.CommandEncoder().encode(tick * 1_000_000, tick, 0.25 * tick, 0.5 * tick)

@@ -5,13 +5,13 @@ arrives twice)."""
 import pytest
 from rclpy.serialization import deserialize_message
 
-from stage_contract import cdr, topics
+from stage_contract import topics
 from stage_contract.ros import topic_qos
 from stage_interfaces.msg import AxisCommand
 from xy_stage_bringup.local_delivery import (LocalDelivery, connect_publishers,
                                              connect_subscribers)
 
-from support.ros_harness import Harness
+from support.ros_harness import command_bytes
 
 STATE, COMMAND = topics.JOINT_STATES, topics.command_topic("x")
 
@@ -146,17 +146,6 @@ def test_a_topic_nobody_here_publishes_cannot_be_subscribed():
 
 
 # ------------------------------------------------------------------ on rclpy objects
-@pytest.fixture
-def ros():
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
-def command_bytes(tick: int) -> bytes:
-    return cdr.CommandEncoder().encode(tick * 1_000_000, tick, 0.25 * tick, 0.5 * tick)
-
-
 def test_a_connected_publisher_delivers_here_and_still_publishes_on_dds(ros):
     talker, listener = ros.node("talker"), ros.node("listener")
     pub = talker.create_publisher(AxisCommand, COMMAND, topic_qos(COMMAND))

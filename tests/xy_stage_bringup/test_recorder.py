@@ -1,26 +1,14 @@
 """The recorder node: what it records from publishers in this process (delivered by
 ``local_delivery``) and from subscriptions (every other publisher), read back from the bag."""
-import pytest
 
-from stage_contract import cdr, topics
+from stage_contract import topics
 from stage_contract.ros import topic_qos
 from xy_stage_analysis.bag import read_messages
 from xy_stage_bringup.local_delivery import LocalDelivery, connect_publishers
 from xy_stage_bringup.recorder import RecorderNode
 from stage_interfaces.msg import AxisCommand
 
-from support.ros_harness import Harness
-
-
-@pytest.fixture
-def ros():
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
-def command_bytes(tick: int) -> bytes:
-    return cdr.CommandEncoder().encode(tick * 1_000_000, tick, 0.25 * tick, 0.5 * tick)
+from support.ros_harness import command_bytes
 
 
 def here_delivery(*nodes) -> LocalDelivery:
